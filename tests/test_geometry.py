@@ -50,6 +50,20 @@ def test_matrix_quaternion_round_trip_including_180_degrees():
     assert np.all(q_back[:, 0] >= 0)
 
 
+def test_normalize_quaternion_unit_norm_sign_and_gradient():
+    q = jnp.array([[-2.0, 0.0, 2.0, 1.0], [0.5, -0.5, 0.5, 0.5], [0.0, 0.0, 0.0, 0.0]])
+    canonical = jax.jit(g.normalize_quaternion)(q)
+    raw = jax.jit(lambda x: g.normalize_quaternion(x, canonical=False))(q)
+    np.testing.assert_allclose(raw[0], np.array([-2.0, 0.0, 2.0, 1.0]) / 3.0, rtol=1e-6)
+    np.testing.assert_allclose(canonical[0], -raw[0], rtol=1e-6)
+    np.testing.assert_allclose(canonical[1], raw[1], rtol=1e-6)
+    np.testing.assert_array_equal(raw[2], np.zeros(4))
+    # d(q/|q|)/dq = (I - u u^T) / |q|: its row sums along u vanish.
+    jac = jax.jacobian(lambda x: g.normalize_quaternion(x, canonical=False))(q[0])
+    u = np.asarray(raw[0])
+    np.testing.assert_allclose(np.asarray(jac), (np.eye(4) - np.outer(u, u)) / 3.0, atol=1e-6)
+
+
 def test_quaternion_product_composes_matrices_and_conjugate_inverts():
     rng = np.random.default_rng(2)
     q, r = random_rotations(rng, 20)[:20], random_rotations(rng, 20)[:20]

@@ -35,10 +35,14 @@ def quaternion_conjugate(q: jax.Array) -> jax.Array:
     return q * jnp.array([1.0, -1.0, -1.0, -1.0], dtype=q.dtype)
 
 
-def normalize_quaternion(q: jax.Array, eps: float = 1e-12) -> jax.Array:
-    """Unit quaternion with non-negative w (the canonical one of the pair q, -q). [..., 4]."""
-    q = q / jnp.sqrt(jnp.sum(q * q, axis=-1, keepdims=True) + eps)
-    return jnp.where(q[..., :1] < 0, -q, q)
+def normalize_quaternion(q: jax.Array, canonical: bool = True) -> jax.Array:
+    """q / ||q|| over the last axis (0 stays 0). [..., 4] -> [..., 4].
+
+    ``canonical`` also flips the sign to w >= 0 (the canonical one of the pair q, -q); network
+    heads leave it off, since the flip has no gradient across w = 0.
+    """
+    q = q * jax.lax.rsqrt(jnp.maximum(jnp.sum(q * q, axis=-1, keepdims=True), 1e-24))
+    return jnp.where(q[..., :1] < 0, -q, q) if canonical else q
 
 
 def quaternion_to_matrix(q: jax.Array) -> jax.Array:

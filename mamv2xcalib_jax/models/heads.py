@@ -6,12 +6,8 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
+from mamv2xcalib_jax.geometry.rotations import normalize_quaternion
 from mamv2xcalib_jax.models.layers import torch_default_init
-
-
-def normalize_quaternion(q: jax.Array) -> jax.Array:
-    """q / ||q|| over the last axis (guarded at 0). [..., 4] -> [..., 4]."""
-    return q * jax.lax.rsqrt(jnp.maximum(jnp.sum(q * q, axis=-1, keepdims=True), 1e-24))
 
 
 def _identity_bias(key: jax.Array, shape: tuple[int, ...], dtype=jnp.float32) -> jax.Array:
@@ -38,4 +34,4 @@ class QuaternionHead(nn.Module):
         last = dict(kernel_init=nn.initializers.normal(1e-3), bias_init=_identity_bias) if self.identity_init else dict(
             kernel_init=torch_default_init)
         q = nn.Dense(4, name=f"fc{len(self.hidden_dims) + 1}", **last)(x)
-        return normalize_quaternion(q)
+        return normalize_quaternion(q, canonical=False)
