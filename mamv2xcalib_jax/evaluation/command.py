@@ -2,8 +2,9 @@
 
 By default every stage-1 model of the run is evaluated as a cascade (largest range first), and,
 if stage-2 models exist, the stage-2 cascade too, over the test split with its fixed
-perturbation file. Results go to ``<run-dir>/eval/<split>/``: results.json, results.md and
-reprojection pictures.
+perturbation file. Results go to ``<run-dir>/eval/<split>/``: results.json, results.md, the per-sample errors
+(``stage_1_samples.csv``, ``stage_2_samples.csv``: one row per frame or sequence, with its drive and
+frame ids) and reprojection pictures.
 """
 
 from __future__ import annotations
@@ -15,6 +16,8 @@ import logging
 import sys
 import time
 from pathlib import Path
+
+import numpy as np
 
 HELP = "evaluate one model or a cascade on the test split and print the paper's error table"
 
@@ -41,6 +44,7 @@ def run(args: argparse.Namespace) -> int:
     from mamv2xcalib_jax.evaluation.cascade import run_cascade
     from mamv2xcalib_jax.evaluation.models import find_stage_runs, restore_stage
     from mamv2xcalib_jax.evaluation.pictures import draw_reprojections
+    from mamv2xcalib_jax.evaluation.sample_table import write_sample_errors
     from mamv2xcalib_jax.metrics import format_table, summarize
     from mamv2xcalib_jax.training.command import config_from_args, configure_logging, peak_memory_gb
     from mamv2xcalib_jax.training.datasets import load_split_frames, resolve_data_root
@@ -88,9 +92,13 @@ def run(args: argparse.Namespace) -> int:
             for fusion in ("last", "mean"):
                 baseline = restore_stage(stage1, config, args.checkpoint, fusion=fusion)
                 _, baseline_result = evaluate([baseline], config, max_deg)
+                if not np.array_equal(baseline_result.sample_ids, result.sample_ids):
+                    raise RuntimeError("the fusion baseline saw other samples than the cascade")
+                result.errors[baseline.label] = baseline_result.errors[baseline.label]
                 summaries[baseline.label] = summarize(baseline_result.errors[baseline.label])
+        samples_csv = write_sample_errors(out_dir / f"{name.replace(' ', '_')}_samples.csv", result, loader)
         report[name] = {"models": [str(p) for p in paths], "max_deg": max_deg, "split": args.split,
-                        "summaries": summaries}
+                        "summaries": summaries, "samples_csv": str(samples_csv)}
         rows += [(f"{name}: {label}", summary) for label, summary in summaries.items()]
         if args.figures:
             report[name]["figures"] = [str(p) for p in draw_reprojections(
