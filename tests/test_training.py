@@ -132,3 +132,21 @@ def test_a_cascade_model_starts_from_the_weights_it_is_given(tiny_benchmark, tmp
     for a, b in zip(jax.tree.leaves(start), jax.tree.leaves(source_vars)):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     trainer.checkpoints.close()
+
+
+@pytest.mark.parametrize("unfreeze_batch_stats", [True, False])
+def test_stage2_unfreezes_everything_and_batch_stats_only_when_asked(tiny_benchmark, tmp_path, unfreeze_batch_stats):
+    _, stage1 = run_trainer(tiny_config(1, "train.max_steps=1"), tmp_path, tiny_benchmark)
+    config = tiny_config(2, "train.unfreeze_epoch=1", f"train.unfreeze_batch_stats={unfreeze_batch_stats}")
+    trainer = loop.Trainer(config, tmp_path, load_frames(tiny_benchmark, "train"), [], tiny_benchmark,
+                           progress=False)
+    steps = trainer.unfreeze_step + 2
+    trainer.checkpoints.close()
+    result, stage2 = run_trainer(tiny_config(2, "train.unfreeze_epoch=1", f"train.max_steps={steps}",
+                                             f"train.unfreeze_batch_stats={unfreeze_batch_stats}"),
+                                 tmp_path, tiny_benchmark)
+    assert result.step == steps
+    # After the unfreeze every stage-1 module trains; BatchNorm statistics move only if asked.
+    for name, params in stage1["params"].items():
+        assert not leaves_equal(params, stage2["params"][name]), name
+    assert leaves_equal(stage1["batch_stats"], stage2["batch_stats"]) != unfreeze_batch_stats

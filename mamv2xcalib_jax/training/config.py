@@ -31,6 +31,8 @@ class TrainConfig:
       (and checkpoint) when the run's total training time reaches this, whatever the step.
     unfreeze_epoch, unfreeze_learning_rate (stage 2): until this epoch only the temporal encoder
       and head train (BatchNorm statistics frozen); then all parameters, with a fresh optimiser.
+    unfreeze_batch_stats (stage 2): whether BatchNorm statistics update again after the unfreeze
+      (False keeps the stage-1 statistics for the whole run).
     gamma, rotation_weight, point_weight: the losses' weights.
     stage1_checkpoint (stage 2): the stage-1 run folder to start from (default: the stage-1 run of
       the same range beside this one).
@@ -55,6 +57,7 @@ class TrainConfig:
     time_budget_minutes: float | None = None
     unfreeze_epoch: int = 30
     unfreeze_learning_rate: float = 2.5e-5
+    unfreeze_batch_stats: bool = True
     gamma: float = 0.8
     rotation_weight: float = 0.9
     point_weight: float = 0.1

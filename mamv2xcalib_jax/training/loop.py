@@ -148,6 +148,11 @@ class Trainer:
             return "all"
         return "frozen" if step < self.unfreeze_step else "unfrozen"
 
+    def _freezes_batch_stats(self, phase: str) -> bool:
+        """BatchNorm statistics stay fixed in stage 2's frozen phase, and after it unless
+        ``train.unfreeze_batch_stats``."""
+        return phase == "frozen" or (phase == "unfrozen" and not self.config.train.unfreeze_batch_stats)
+
     def _optimizer(self, phase: str):
         train = self.config.train
         base, start = (train.learning_rate, 0) if phase != "unfrozen" else (train.unfreeze_learning_rate,
@@ -222,7 +227,7 @@ class Trainer:
         phase = self._phase(start)
         state = replicate(state, self.mesh)
         optimizer, schedule, phase_start = self._optimizer(phase)
-        step_fn = make_train_step(self.model, config, optimizer, freeze_batch_stats=(phase == "frozen"))
+        step_fn = make_train_step(self.model, config, optimizer, freeze_batch_stats=self._freezes_batch_stats(phase))
         metrics_log = MetricsLog(self.run_dir / "metrics.jsonl")
         budget = train.time_budget_minutes * 60 if train.time_budget_minutes else None
         loader = BatchLoader(self.train_frames, config.data, "train", train.seed, train.max_deg, start_step=start)
@@ -249,7 +254,8 @@ class Trainer:
                         variables = {"params": {**host.frozen, **host.trainable}, "batch_stats": host.batch_stats}
                         state = replicate(self._fresh_state(phase, variables, step), self.mesh)
                         optimizer, schedule, phase_start = self._optimizer(phase)
-                        step_fn = make_train_step(self.model, config, optimizer, freeze_batch_stats=False)
+                        step_fn = make_train_step(self.model, config, optimizer,
+                                                  freeze_batch_stats=self._freezes_batch_stats(phase))
                         log.info("step %d: all parameters unfrozen", step)
                     batch = shard_batch(next(batches), self.mesh)
                     state, measurements = step_fn(state, batch)
