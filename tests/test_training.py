@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 
@@ -150,3 +151,18 @@ def test_stage2_unfreezes_everything_and_batch_stats_only_when_asked(tiny_benchm
     for name, params in stage1["params"].items():
         assert not leaves_equal(params, stage2["params"][name]), name
     assert leaves_equal(stage1["batch_stats"], stage2["batch_stats"]) != unfreeze_batch_stats
+
+
+def test_metrics_log_of_a_resumed_run_drops_the_steps_after_its_checkpoint(tmp_path):
+    path = tmp_path / "metrics.jsonl"
+    log = loop.MetricsLog(path)
+    for step in range(1, 11):
+        log.write({"step": step, "loss": 1.0 / step})
+    log.write({"step": 10, "val_error_deg": 3.0, "best": True})
+    log.close()
+    # A hard kill after step 10 with the last checkpoint at step 6: the rerun resumes from 6.
+    log = loop.MetricsLog(path, resume_step=6)
+    log.write({"step": 7, "loss": 0.5})
+    log.close()
+    steps = [json.loads(line)["step"] for line in path.read_text().splitlines()]
+    assert steps == [1, 2, 3, 4, 5, 6, 7]

@@ -79,10 +79,18 @@ class _Interrupt:
 
 
 class MetricsLog:
-    """Appends one JSON object per line to ``metrics.jsonl`` (and TensorBoard if available)."""
+    """Appends one JSON object per line to ``metrics.jsonl`` (and TensorBoard if available).
 
-    def __init__(self, path: Path):
+    ``resume_step``: the step a run restarts from. Records after it (written before a hard kill,
+    past the last checkpoint) are dropped, so a resumed run logs every step once.
+    """
+
+    def __init__(self, path: Path, resume_step: int = 0):
         self.path = path
+        if path.exists():
+            kept = [line for line in path.read_text().splitlines()
+                    if line.strip() and json.loads(line).get("step", 0) <= resume_step]
+            path.write_text("".join(line + "\n" for line in kept))
         self.file = open(path, "a", buffering=1)
         self.tensorboard = None
         try:  # optional: tensorboardX when installed
@@ -228,7 +236,7 @@ class Trainer:
         state = replicate(state, self.mesh)
         optimizer, schedule, phase_start = self._optimizer(phase)
         step_fn = make_train_step(self.model, config, optimizer, freeze_batch_stats=self._freezes_batch_stats(phase))
-        metrics_log = MetricsLog(self.run_dir / "metrics.jsonl")
+        metrics_log = MetricsLog(self.run_dir / "metrics.jsonl", resume_step=start)
         budget = train.time_budget_minutes * 60 if train.time_budget_minutes else None
         loader = BatchLoader(self.train_frames, config.data, "train", train.seed, train.max_deg, start_step=start)
         stopped_by = "done"
