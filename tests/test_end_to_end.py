@@ -16,24 +16,34 @@ def test_train_then_eval_writes_the_table_json_and_one_csv_row_per_sample(tiny_b
     assert (tmp_path / "stage1_20deg" / "train_summary.json").exists()
     capsys.readouterr()
 
-    assert cli.main(["eval", "--figures", "1", *common]) == 0
+    frames = load_frames(tiny_benchmark, "test")
+    near = float(np.median([frame.lidar_to_camera_distance for frame in frames]))
+    assert cli.main(["eval", "--figures", "1", "--near-distance", str(near), *common]) == 0
     printed = capsys.readouterr().out
     assert "Total mean" in printed and "stage 1 +-20deg (step 3)" in printed
 
     out = tmp_path / "eval" / "test"
     report = json.loads((out / "results.json").read_text())
     summaries = report["stage 1"]["summaries"]
-    assert list(summaries) == ["initial", "stage 1 +-20deg (step 3)"]
+    labels = ["initial", "stage 1 +-20deg (step 3)"]
+    assert list(summaries) == labels + [f"{label}, <= {near:g} m" for label in labels]
     assert len(report["stage 1"]["figures"]) == 1
     with open(report["stage 1"]["samples_csv"], newline="") as handle:
         rows = list(csv.DictReader(handle))
-    frames = load_frames(tiny_benchmark, "test")
     assert sorted(int(row["sample_id"]) for row in rows) == list(range(len(frames)))
     assert {row["frame_ids"] for row in rows} == {frame.frame_id for frame in frames}
-    for label, summary in summaries.items():
+    distance = {frame.frame_id: frame.lidar_to_camera_distance for frame in frames}
+    for row in rows:
+        assert abs(float(row["distance_m"]) - distance[row["frame_ids"]]) < 0.01
+    within = np.array([distance[row["frame_ids"]] <= near for row in rows])
+    assert 0 < within.sum() < len(rows)
+    for label in labels:
         for axis in ("total", "roll", "pitch", "yaw"):
             values = np.array([float(row[f"{label} {axis}"]) for row in rows])
-            assert summary[axis]["count"] == len(frames)
-            np.testing.assert_allclose(values.mean(), summary[axis]["mean"], atol=1e-3)
+            assert summaries[label][axis]["count"] == len(frames)
+            np.testing.assert_allclose(values.mean(), summaries[label][axis]["mean"], atol=1e-3)
+            subset = summaries[f"{label}, <= {near:g} m"][axis]
+            assert subset["count"] == within.sum()
+            np.testing.assert_allclose(values[within].mean(), subset["mean"], atol=1e-3)
     # The perturbation file fixes the test errors: an initial error the size of +-20 deg rotations.
     assert 3.0 < summaries["initial"]["total"]["mean"] < 35.0

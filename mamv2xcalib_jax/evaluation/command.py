@@ -36,6 +36,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--checkpoint", default="best", choices=("best", "last"))
     parser.add_argument("--figures", type=int, default=4, help="reprojection pictures to draw")
     parser.add_argument("--max-batches", type=int, default=None, help="evaluate only this many batches")
+    parser.add_argument("--near-distance", type=float, default=10.0, metavar="METRES",
+                        help="also summarise the samples whose vehicle LiDAR is within this distance of the "
+                             "camera (the paper's V2X-Seq test filter: 10 m); 0 turns it off")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -44,7 +47,7 @@ def run(args: argparse.Namespace) -> int:
     from mamv2xcalib_jax.evaluation.cascade import run_cascade
     from mamv2xcalib_jax.evaluation.models import find_stage_runs, restore_stage
     from mamv2xcalib_jax.evaluation.pictures import draw_reprojections
-    from mamv2xcalib_jax.evaluation.sample_table import write_sample_errors
+    from mamv2xcalib_jax.evaluation.sample_table import sample_distances, write_sample_errors
     from mamv2xcalib_jax.metrics import format_table, summarize
     from mamv2xcalib_jax.training.command import config_from_args, configure_logging, peak_memory_gb
     from mamv2xcalib_jax.training.datasets import load_split_frames, resolve_data_root
@@ -99,6 +102,13 @@ def run(args: argparse.Namespace) -> int:
         samples_csv = write_sample_errors(out_dir / f"{name.replace(' ', '_')}_samples.csv", result, loader)
         report[name] = {"models": [str(p) for p in paths], "max_deg": max_deg, "split": args.split,
                         "summaries": summaries, "samples_csv": str(samples_csv)}
+        if args.near_distance > 0:
+            near = sample_distances(result, loader) <= args.near_distance
+            print(f"{name}: {int(near.sum())} of {near.size} samples within {args.near_distance:g} m of the camera")
+            report[name]["near"] = {"max_distance_m": args.near_distance, "samples": int(near.sum())}
+            if near.any():
+                summaries.update({f"{label}, <= {args.near_distance:g} m": summarize({k: v[near] for k, v in e.items()})
+                                  for label, e in result.errors.items()})
         rows += [(f"{name}: {label}", summary) for label, summary in summaries.items()]
         if args.figures:
             report[name]["figures"] = [str(p) for p in draw_reprojections(
