@@ -6,10 +6,12 @@ PRESET ?= cpu
 DATA ?=
 RUN_DIR ?= runs/$(PRESET)
 ARGS ?=
-# The cascade after the 20 deg model: each range warm-starts from the one before.
+# The cascade after the 20 deg model: each range warm-starts from the one before, and trains
+# the steps at the same position in CASCADE_STEPS (the last one repeats for longer cascades),
+# each capped at CASCADE_MINUTES.
 CASCADE ?= 10 5
-CASCADE_STEPS ?= 2500
-CASCADE_MINUTES ?= 8
+CASCADE_STEPS ?= 2500 5000
+CASCADE_MINUTES ?= 15
 
 .PHONY: install test train-stage1 train-stage2 train-cascade eval bench generate figure info clean
 
@@ -31,9 +33,9 @@ train-stage2: install
 	$(BIN)/mamv2xcalib train --stage 2 --preset $(PRESET) --run-dir $(RUN_DIR) $(if $(DATA),--data $(DATA)) $(ARGS)
 
 train-cascade: install
-	prev=20; for deg in $(CASCADE); do \
+	prev=20; set -- $(CASCADE_STEPS); for deg in $(CASCADE); do steps=$$1; [ $$# -gt 1 ] && shift; \
 	  $(BIN)/mamv2xcalib train --stage 1 --max-deg $$deg --init-from $(RUN_DIR)/stage1_$${prev}deg \
-	    --max-steps $(CASCADE_STEPS) --time-budget $(CASCADE_MINUTES) --preset $(PRESET) --run-dir $(RUN_DIR) $(if $(DATA),--data $(DATA)) $(ARGS) || exit 1; \
+	    --max-steps $$steps --time-budget $(CASCADE_MINUTES) --preset $(PRESET) --run-dir $(RUN_DIR) $(if $(DATA),--data $(DATA)) $(ARGS) || exit 1; \
 	  prev=$$deg; done
 
 eval: install
