@@ -15,7 +15,8 @@ import numpy as np
 from jax.sharding import Mesh
 
 from mamv2xcalib_jax.evaluation.cascade import CascadeStage, run_cascade
-from mamv2xcalib_jax.geometry import matrix_to_quaternion, matrix_to_roll_pitch_yaw, mean_quaternion, quaternion_to_matrix
+from mamv2xcalib_jax.geometry import (matrix_to_quaternion, matrix_to_roll_pitch_yaw, mean_quaternion,
+                                     quaternion_to_matrix)
 
 
 def average_rotation(rotations: np.ndarray) -> np.ndarray:

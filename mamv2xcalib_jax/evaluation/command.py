@@ -2,9 +2,10 @@
 
 By default every stage-1 model of the run is evaluated as a cascade (largest range first), and,
 if stage-2 models exist, the stage-2 cascade too, over the test split with its fixed
-perturbation file. Results go to ``<run-dir>/eval/<split>/``: results.json, results.md, the per-sample errors
-(``stage_1_samples.csv``, ``stage_2_samples.csv``: one row per frame or sequence, with its drive and
-frame ids) and reprojection pictures.
+perturbation file. Results go to ``<run-dir>/eval/<split>/``: results.json, results.md, the
+per-sample errors (``stage_1_samples.csv``, ``stage_2_samples.csv``: one row per frame or sequence,
+with its drive, frame ids and distance) and reprojection pictures. Samples within
+``--near-distance`` of the camera are also summarised on their own.
 """
 
 from __future__ import annotations
