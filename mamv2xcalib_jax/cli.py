@@ -12,12 +12,7 @@ import importlib
 import sys
 
 SUBCOMMANDS: dict[str, str] = {
-    "generate": "mamv2xcalib_jax.data.synthetic.command",
-    "train": "mamv2xcalib_jax.training.command",
-    "eval": "mamv2xcalib_jax.evaluation.command",
-    "calibrate": "mamv2xcalib_jax.evaluation.calibrate_command",
-    "info": "mamv2xcalib_jax.models.info",
-    "figure": "mamv2xcalib_jax.data.figure",
+    name: f"mamv2xcalib_jax.commands.{name}" for name in ("generate", "train", "eval", "calibrate", "info", "figure")
 }
 
 

@@ -81,8 +81,11 @@ def from_dict(cls: type, values: dict[str, Any]) -> Any:
     """Rebuild a (nested) config dataclass from ``to_dict`` output (JSON lists become tuples).
 
     Unknown keys raise ``KeyError``; missing keys take the dataclass defaults, so a checkpoint
-    written before a field was added still loads.
+    written before a field was added still loads. A class may rename fields of older dicts with
+    a classmethod ``upgrade_fields(values) -> values``.
     """
+    if hasattr(cls, "upgrade_fields"):
+        values = cls.upgrade_fields(values)
     hints = typing.get_type_hints(cls)
     names = {f.name for f in dataclasses.fields(cls)}
     unknown = set(values) - names

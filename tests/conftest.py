@@ -5,8 +5,8 @@ from __future__ import annotations
 import jax
 import pytest
 
-from mamv2xcalib_jax.data.synthetic.lidar import LidarConfig
-from mamv2xcalib_jax.data.synthetic.writer import BenchmarkConfig, generate
+from mamv2xcalib_jax.synthetic.lidar import LidarConfig
+from mamv2xcalib_jax.synthetic.writer import BenchmarkConfig, generate
 
 # 3 scenes (train / val / test) x 6 frames, 96x160 images, a sparse 16-beam LiDAR.
 TINY_BENCHMARK = BenchmarkConfig(scenes=3, frames_per_scene=6, seed=0, width=160, height=96,
@@ -18,7 +18,7 @@ TINY_MODEL = [
     "model.encoder_widths=8,8,12,16", "model.feature_dim=8", "model.hidden_dim=8", "model.context_dim=8",
     "model.corr_levels=2", "model.corr_radius=2", "model.motion_dims=8,8,8,8,8", "model.flow_head_dim=8",
     "model.stage1_head_dims=8,8", "model.temporal_head_dims=16,8,8", "model.patch_size=4", "model.embed_dim=16",
-    "model.depth=2", "model.d_state=4", "model.dt_rank=2", "model.gru_unroll=true",
+    "model.mamba.depth=2", "model.mamba.d_state=4", "model.mamba.dt_rank=2", "model.gru_unroll=true",
     "data.max_points=1024", "data.batch_size=2", "data.workers=2", "data.train_max_distance=none",
 ]
 

@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 import pytest
 
-from mamv2xcalib_jax.data import write_pcd
+from mamv2xcalib_jax.readers import write_pcd
 
 REAL_DATA = pathlib.Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "real"
 OPENCALIB = REAL_DATA / "pjlab_opencalib" / "lidar2camera"

@@ -6,7 +6,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mamv2xcalib_jax.training.checkpoint import RunCheckpoints
+from mamv2xcalib_jax.checkpoints import RunCheckpoints
 
 
 def make_state(value: float):

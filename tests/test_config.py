@@ -6,7 +6,7 @@ import json
 import pytest
 
 from mamv2xcalib_jax.config import from_dict, override, to_dict
-from mamv2xcalib_jax.training.config import ExperimentConfig, experiment_preset
+from mamv2xcalib_jax.experiment import ExperimentConfig, experiment_preset
 
 
 def test_overrides_parse_by_field_type_and_reject_unknown_fields():
@@ -44,7 +44,7 @@ def test_configs_round_trip_through_json(preset, stage):
 
 
 def test_a_config_file_round_trips_with_overrides(tmp_path):
-    from mamv2xcalib_jax.training.config import experiment_from_file
+    from mamv2xcalib_jax.experiment import experiment_from_file
 
     path = tmp_path / "run.json"
     path.write_text(json.dumps(to_dict(experiment_preset("cpu", 2))))
@@ -54,3 +54,24 @@ def test_a_config_file_round_trips_with_overrides(tmp_path):
     (tmp_path / "bad.json").write_text("{")
     with pytest.raises(ValueError, match="bad.json"):
         experiment_from_file(tmp_path / "bad.json")
+
+
+def test_the_experiment_files_are_the_code_presets():
+    """experiments/*.json are generated from ``NAMED_RUNS`` (one source); regenerate them with
+    ``python -m mamv2xcalib_jax.experiment experiments`` after changing a preset."""
+    from pathlib import Path
+
+    from mamv2xcalib_jax.experiment import NAMED_RUNS, named_run
+
+    directory = Path(__file__).resolve().parents[1] / "experiments"
+    assert sorted(p.stem for p in directory.glob("*.json")) == sorted(NAMED_RUNS)
+    for name in NAMED_RUNS:
+        stored = from_dict(ExperimentConfig, json.loads((directory / f"{name}.json").read_text()))
+        assert stored == named_run(name), name
+
+
+def test_old_config_dicts_with_flat_mamba_sizes_still_load():
+    values = to_dict(experiment_preset("cpu", 2))
+    mamba = values["model"].pop("mamba")
+    values["model"].update(mamba)  # the layout before MambaConfig
+    assert from_dict(ExperimentConfig, values) == experiment_preset("cpu", 2)

@@ -7,7 +7,7 @@ import numpy as np
 
 from conftest import TINY_MODEL
 from mamv2xcalib_jax import cli
-from mamv2xcalib_jax.data import load_frames
+from mamv2xcalib_jax.readers import load_frames
 
 
 def test_train_then_eval_writes_the_table_json_and_one_csv_row_per_sample(tiny_benchmark, tmp_path, capsys):

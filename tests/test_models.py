@@ -14,16 +14,16 @@ import pytest
 
 from mamv2xcalib_jax.cli import main
 from mamv2xcalib_jax.config import override
-from mamv2xcalib_jax.models.config import ModelConfig, model_preset
-from mamv2xcalib_jax.models.info import abstract_variables, count
+from mamv2xcalib_jax.models.config import MambaConfig, ModelConfig, model_preset
+from mamv2xcalib_jax.models.summary import abstract_variables, count
 from mamv2xcalib_jax.models.network import build_model, example_inputs, init_variables
 
 TINY = ModelConfig(
     height=32, width=64, iters_stage1=2, iters_stage2=2, frames=2,
     encoder_widths=(8, 8, 12, 16), feature_dim=8, hidden_dim=8, context_dim=8,
     corr_levels=2, corr_radius=2, motion_dims=(8, 8, 8, 8, 8), flow_head_dim=8,
-    stage1_head_dims=(8, 8), temporal_head_dims=(16, 8, 8), patch_size=4, embed_dim=16, depth=2,
-    d_state=4, dt_rank=2, timesformer_depth=1, attention_heads=2, gru_unroll=False,
+    stage1_head_dims=(8, 8), temporal_head_dims=(16, 8, 8), patch_size=4, embed_dim=16, mamba=MambaConfig(depth=2, d_state=4, dt_rank=2),
+    timesformer_depth=1, attention_heads=2, gru_unroll=False,
 )
 
 
@@ -66,9 +66,10 @@ def temporal_encoder(c: ModelConfig):
     n = (h // c.patch_size) * (c.iters_stage2 * w // c.patch_size)
     tokens = conv(c.patch_size, c.patch_size, 2, d) + (1 + n) * d + c.frames * d + d
     if c.temporal == "mamba":
-        direction = di * c.d_conv + di + di * (c.dt_rank + 2 * c.d_state) + c.dt_rank * di + di + di * c.d_state + di
+        m = c.mamba
+        direction = di * m.d_conv + di + di * (m.dt_rank + 2 * m.d_state) + m.dt_rank * di + di + di * m.d_state + di
         block = d * 2 * di + di * d + 2 * direction + d
-        blocks, norm = c.depth * block, d
+        blocks, norm = m.depth * block, d
     else:
         attention = mlp([d, 3 * d]) + mlp([d, d])
         block = 3 * 2 * d + 2 * attention + mlp([d, d]) + mlp([d, c.mlp_ratio * d, d])

@@ -12,12 +12,13 @@ import pytest
 from mamv2xcalib_jax import correlation
 from mamv2xcalib_jax.models.encoders import resize_align_corners
 from mamv2xcalib_jax.models.layers import drop_path
+from mamv2xcalib_jax.models.config import MambaConfig
 from mamv2xcalib_jax.models.mamba import BiMambaMixer
 from mamv2xcalib_jax.models.update import UpdateCell, update_loop
 
 
 def _mixer_outputs(zero_branch: str | None, position: int):
-    mixer = BiMambaMixer(d_state=4, d_conv=3, expand=2, dt_rank=2, depth=2, dt_bias_init="zero")
+    mixer = BiMambaMixer(MambaConfig(d_state=4, d_conv=3, expand=2, dt_rank=2, depth=2, dt_bias_init="zero"))
     x = jax.random.normal(jax.random.key(0), (2, 9, 8))
     params = mixer.init(jax.random.key(1), x)["params"]
     # Larger B and C than the 0.02 init, so that the state carries a change far beyond the conv.
@@ -80,7 +81,7 @@ def test_resize_align_corners_matches_a_loop(size_in, size_out):
 
 @pytest.mark.parametrize("dt_bias_init", ["inverse_softplus", "zero"])
 def test_mamba_initialisation(dt_bias_init):
-    mixer = BiMambaMixer(d_state=4, d_conv=4, expand=2, dt_rank=3, depth=24, dt_bias_init=dt_bias_init)
+    mixer = BiMambaMixer(MambaConfig(d_state=4, d_conv=4, expand=2, dt_rank=3, depth=24, dt_bias_init=dt_bias_init))
     params = jax.jit(mixer.init)(jax.random.key(0), jnp.zeros((1, 5, 16)))["params"]
     for branch in ("forward", "backward"):
         p = params[branch]

@@ -13,19 +13,19 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mamv2xcalib_jax.data.config import DataConfig, data_preset
-from mamv2xcalib_jax.data.loader import BatchLoader
-from mamv2xcalib_jax.data.perturbations import (
+from mamv2xcalib_jax.pipeline.config import DataConfig, data_preset
+from mamv2xcalib_jax.pipeline.loader import BatchLoader
+from mamv2xcalib_jax.geometry import perturbed_depth
+from mamv2xcalib_jax.pipeline.perturbations import (
     eval_angles,
     largest_rotation_deg,
     perturbation_file_path,
-    perturbed_depth,
     read_perturbation_file,
     training_angles,
 )
-from mamv2xcalib_jax.data.pointcloud import write_pcd
-from mamv2xcalib_jax.data.records import DataError, make_record
-from mamv2xcalib_jax.data.samples import (
+from mamv2xcalib_jax.readers.pointcloud import write_pcd
+from mamv2xcalib_jax.readers.records import DataError, make_record
+from mamv2xcalib_jax.pipeline.samples import (
     IMAGENET_MEAN,
     IMAGENET_STD,
     NO_POINT_IN_VIEW,

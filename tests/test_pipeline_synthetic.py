@@ -7,10 +7,12 @@ import dataclasses
 import numpy as np
 import pytest
 
-from mamv2xcalib_jax.data import BatchLoader, DataConfig, load_frames, perturbed_depth
-from mamv2xcalib_jax.data.perturbations import perturbation_file_path
-from mamv2xcalib_jax.data.synthetic.lidar import LidarConfig
-from mamv2xcalib_jax.data.synthetic.writer import BenchmarkConfig, generate
+from mamv2xcalib_jax.geometry import perturbed_depth
+from mamv2xcalib_jax.pipeline import BatchLoader, DataConfig
+from mamv2xcalib_jax.readers import load_frames
+from mamv2xcalib_jax.pipeline.perturbations import perturbation_file_path
+from mamv2xcalib_jax.synthetic.lidar import LidarConfig
+from mamv2xcalib_jax.synthetic.writer import BenchmarkConfig, generate
 
 # Stored images 96x160, network 48x80: network pixel (r, c) covers stored pixels 2r..2r+1, 2c..2c+1.
 BENCHMARK = BenchmarkConfig(

@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from mamv2xcalib_jax.data import DataError, detect_layout, load_frames, read_frame_folder, read_point_cloud
+from mamv2xcalib_jax.readers import DataError, detect_layout, load_frames, read_frame_folder, read_point_cloud
 from tests.fixtures_data import OPENCALIB, compressible_points, random_rigid, requires_real_data, write_bin, write_image, write_json
 
 # From ../shared/data/real/README.md: points inside the image with the reference calibration.

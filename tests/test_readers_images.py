@@ -4,7 +4,7 @@ import cv2
 import numpy as np
 import pytest
 
-from mamv2xcalib_jax.data import DataError, read_image, read_image_size
+from mamv2xcalib_jax.readers import DataError, read_image, read_image_size
 from tests.fixtures_data import OPENCALIB, requires_real_data, truncate, write_image
 
 

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from mamv2xcalib_jax.data import DataError, read_point_cloud, read_point_cloud_with_count, write_pcd
+from mamv2xcalib_jax.readers import DataError, read_point_cloud, read_point_cloud_with_count, write_pcd
 from tests.fixtures_data import OPENCALIB, compressible_points, requires_real_data, truncate, write_bin
 
 

@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from mamv2xcalib_jax.data import (
+from mamv2xcalib_jax.readers import (
     TUMTRAF_RANGE,
     DataError,
     detect_layout,

@@ -6,7 +6,7 @@ import shutil
 import numpy as np
 import pytest
 
-from mamv2xcalib_jax.data import DataError, compose_vehicle_lidar_to_camera, load_frames, read_v2x_seq
+from mamv2xcalib_jax.readers import DataError, compose_vehicle_lidar_to_camera, load_frames, read_v2x_seq
 from tests.fixtures_data import random_rigid, write_json, write_v2x_seq
 
 

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from mamv2xcalib_jax.data.synthetic.raycast import GROUND_OBJECT, Geometry, intersect
+from mamv2xcalib_jax.synthetic.raycast import GROUND_OBJECT, Geometry, intersect
 
 
 def _geometry(rng):

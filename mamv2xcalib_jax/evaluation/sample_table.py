@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mamv2xcalib_jax.evaluation.cascade import CascadeResult
+from mamv2xcalib_jax.inference import CascadeResult
 
 _AXES = ("total", "roll", "pitch", "yaw")
 

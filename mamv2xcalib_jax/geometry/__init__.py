@@ -3,6 +3,7 @@
 from mamv2xcalib_jax.geometry.projection import (
     depth_map,
     in_view,
+    perturbed_depth,
     project_points,
     rotation_homography,
     scale_intrinsics,
@@ -40,6 +41,7 @@ __all__ = [
     "matrix_to_roll_pitch_yaw",
     "mean_quaternion",
     "normalize_quaternion",
+    "perturbed_depth",
     "project_points",
     "quaternion_conjugate",
     "quaternion_multiply",

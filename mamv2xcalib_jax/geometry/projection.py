@@ -9,6 +9,8 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from mamv2xcalib_jax.geometry.transforms import rotate_points
+
 
 def project_points(points_cam: jax.Array, K: jax.Array) -> tuple[jax.Array, jax.Array]:
     """Project camera-frame points.
@@ -60,6 +62,11 @@ def depth_map(
     are dropped, so a fixed-size padded array traces once for clouds of any size. To get a
     smaller image, scale K with ``scale_intrinsics`` instead of resizing the result.
 
+    Not differentiable with respect to where the points land: pixels are chosen by ``floor``, so
+    the gradient with respect to the points (and so to a rotation applied to them) flows only into
+    the depth values of the winning pixels, never into which pixels they are. For a gradient with
+    respect to the rotation, use a soft alignment objective (``mamv2xcalib_jax.refinement``).
+
     Args: points_cam: [N, 3] camera frame; K: [3, 3]; height, width: static ints;
       valid: optional [N] bool mask of real (non-padding) points.
     Returns: [height, width, 1] float32.
@@ -82,3 +89,31 @@ def rotation_homography(K: jax.Array, R: jax.Array) -> jax.Array:
     Args: K: [..., 3, 3]; R: [..., 3, 3]. Returns: [..., 3, 3].
     """
     return K @ R @ jnp.linalg.inv(K)
+
+
+def perturbed_depth(
+    points: jax.Array,
+    point_mask: jax.Array,
+    rotation: jax.Array,
+    intrinsics: jax.Array,
+    height: int,
+    width: int,
+    max_depth: float = 80.0,
+) -> jax.Array:
+    """Depth maps of camera-frame points rotated by one rotation per sample (z-buffered, on device).
+
+    Training passes the batch's "rotation" (R_error); the evaluation cascade passes the residual
+    rotation after each stage. Pure and jit/vmap-safe (height, width static).
+
+    Args:
+      points: [B, P, 3] or [B, T, P, 3] true camera frame; point_mask: [B, P] or [B, T, P] bool.
+      rotation: [B, 3, 3], shared by the T frames of a sample.
+      intrinsics: [B, 3, 3] or [B, T, 3, 3] at (height, width).
+    Returns: [B, H, W, 1] or [B, T, H, W, 1] float32, depth / max_depth clipped to [0, 1], 0 where empty.
+    """
+    lead = points.shape[:-2]
+    R = rotation.reshape(rotation.shape[:1] + (1,) * (len(lead) - 1) + (3, 3))
+    rotated = rotate_points(R, points).reshape(-1, *points.shape[-2:])
+    render = jax.vmap(lambda p, K, m: depth_map(p, K, height, width, max_depth, m))
+    depth = render(rotated, intrinsics.reshape(-1, 3, 3), point_mask.reshape(-1, points.shape[-2]))
+    return depth.reshape(*lead, height, width, 1)

@@ -12,6 +12,32 @@ from typing import Literal
 
 
 @dataclasses.dataclass(frozen=True)
+class MambaConfig:
+    """Sizes of the bidirectional Mamba blocks of the temporal encoder (VideoMamba-Tiny by default).
+
+    depth: blocks; d_state, d_conv, expand, dt_rank: Mamba sizes (d_inner = expand * embed_dim).
+    dt_bias_init: "inverse_softplus" (Mamba's dt in [dt_min, dt_max]) or "zero" (the release).
+    scan_method: selective scan algorithm, "auto" = sequential on CPU, associative elsewhere.
+    """
+
+    depth: int = 24
+    d_state: int = 16
+    d_conv: int = 4
+    expand: int = 2
+    dt_rank: int = 12
+    dt_bias_init: Literal["inverse_softplus", "zero"] = "inverse_softplus"
+    scan_method: Literal["auto", "scan", "associative"] = "auto"
+
+    def __post_init__(self) -> None:
+        for name, allowed in {"dt_bias_init": ("inverse_softplus", "zero"),
+                              "scan_method": ("auto", "scan", "associative")}.items():
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"MambaConfig.{name} must be one of {allowed}, got {getattr(self, name)!r}")
+        if min(self.depth, self.d_state, self.d_conv, self.expand, self.dt_rank) < 1:
+            raise ValueError(f"MambaConfig sizes must be >= 1, got {self}")
+
+
+@dataclasses.dataclass(frozen=True)
 class ModelConfig:
     """Sizes and switches of the MamV2XCalib network (both stages).
 
@@ -47,10 +73,8 @@ class ModelConfig:
     Temporal encoder (stage 2):
       temporal: "mamba", "timesformer" or "none" (the stage-1 network; no stage 2).
       patch_size, embed_dim: patch size on the width-concatenated flows, token width.
-      depth: Mamba blocks; timesformer_depth: Timesformer blocks (the ablation).
-      d_state, d_conv, expand, dt_rank: Mamba sizes (d_inner = expand * embed_dim).
-      dt_bias_init: "inverse_softplus" (Mamba's dt in [dt_min, dt_max]) or "zero" (the release).
-      scan_method: selective scan algorithm, "auto" = sequential on CPU, associative elsewhere.
+      mamba: the Mamba blocks' sizes (:class:`MambaConfig`, passed whole to the encoder).
+      timesformer_depth: Timesformer blocks (the ablation).
       drop_path: the stochastic-depth rate of the last block (linear from 0 over depth).
       attention_heads, mlp_ratio: Timesformer ablation.
     """
@@ -83,13 +107,7 @@ class ModelConfig:
     temporal: Literal["mamba", "timesformer", "none"] = "mamba"
     patch_size: int = 16
     embed_dim: int = 192
-    depth: int = 24
-    d_state: int = 16
-    d_conv: int = 4
-    expand: int = 2
-    dt_rank: int = 12
-    dt_bias_init: Literal["inverse_softplus", "zero"] = "inverse_softplus"
-    scan_method: Literal["auto", "scan", "associative"] = "auto"
+    mamba: MambaConfig = MambaConfig()
     drop_path: float = 0.1
     timesformer_depth: int = 12
     attention_heads: int = 8
@@ -100,8 +118,6 @@ class ModelConfig:
             "cost_volume": ("4d", "lccnet3d"),
             "correlation": ("materialised", "on_demand"),
             "temporal": ("mamba", "timesformer", "none"),
-            "dt_bias_init": ("inverse_softplus", "zero"),
-            "scan_method": ("auto", "scan", "associative"),
         }
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:
@@ -126,12 +142,23 @@ class ModelConfig:
 
     @property
     def d_inner(self) -> int:
-        return self.expand * self.embed_dim
+        return self.mamba.expand * self.embed_dim
 
     @property
     def temporal_depth(self) -> int:
         """Blocks of the selected temporal encoder."""
-        return self.timesformer_depth if self.temporal == "timesformer" else self.depth
+        return self.timesformer_depth if self.temporal == "timesformer" else self.mamba.depth
+
+    @classmethod
+    def upgrade_fields(cls, values: dict) -> dict:
+        """Config dicts written before the Mamba sizes moved into ``mamba`` (older run folders):
+        their flat ``depth``, ``d_state``, ... keys become the ``mamba`` sub-dict."""
+        legacy = [f.name for f in dataclasses.fields(MambaConfig) if f.name in values]
+        if not legacy:
+            return values
+        values = dict(values)
+        values["mamba"] = {**values.get("mamba", {}), **{name: values.pop(name) for name in legacy}}
+        return values
 
     def iters(self, stage: int) -> int:
         """GRU iterations of ``stage`` (1 or 2)."""
@@ -165,8 +192,7 @@ def cpu() -> ModelConfig:
         temporal_head_dims=(256, 128, 64),
         patch_size=8,
         embed_dim=64,
-        depth=4,
-        dt_rank=4,
+        mamba=MambaConfig(depth=4, dt_rank=4),
         timesformer_depth=2,
         attention_heads=4,
         temporal_residual=True,

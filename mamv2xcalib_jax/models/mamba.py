@@ -15,6 +15,7 @@ import jax
 import jax.numpy as jnp
 
 from mamv2xcalib_jax import ssm
+from mamv2xcalib_jax.models.config import MambaConfig
 from mamv2xcalib_jax.models.layers import drop_path, torch_default_init, trunc_normal_init
 
 
@@ -49,65 +50,54 @@ class SSMBranch(nn.Module):
     x, z [batch, L, d_inner] -> y [batch, L, d_inner].
     """
 
-    d_state: int
-    d_conv: int
-    dt_rank: int
-    dt_bias_init: str
-    scan_method: str
+    config: MambaConfig
 
     @nn.compact
     def __call__(self, x: jax.Array, z: jax.Array) -> jax.Array:
+        sizes = self.config
         d_inner = x.shape[-1]
         # PyTorch Conv1d default init: uniform(+-1/sqrt(fan_in)), fan_in = d_conv (depthwise).
-        bound = 1.0 / math.sqrt(self.d_conv)
+        bound = 1.0 / math.sqrt(sizes.d_conv)
         uniform = lambda key, shape: jax.random.uniform(key, shape, jnp.float32, -bound, bound)  # noqa: E731
-        conv_weight = self.param("conv1d_weight", uniform, (self.d_conv, d_inner))
+        conv_weight = self.param("conv1d_weight", uniform, (sizes.d_conv, d_inner))
         conv_bias = self.param("conv1d_bias", uniform, (d_inner,))
         x = nn.silu(ssm.causal_conv1d(x, conv_weight, conv_bias))
-        x_dbl = nn.Dense(self.dt_rank + 2 * self.d_state, use_bias=False, kernel_init=trunc_normal_init,
+        x_dbl = nn.Dense(sizes.dt_rank + 2 * sizes.d_state, use_bias=False, kernel_init=trunc_normal_init,
                          name="x_proj")(x)
-        dt, b, c = jnp.split(x_dbl, [self.dt_rank, self.dt_rank + self.d_state], axis=-1)
+        dt, b, c = jnp.split(x_dbl, [sizes.dt_rank, sizes.dt_rank + sizes.d_state], axis=-1)
         dt = nn.Dense(d_inner, use_bias=False, kernel_init=trunc_normal_init, name="dt_proj")(dt)
-        bias_init = inverse_softplus_dt_bias() if self.dt_bias_init == "inverse_softplus" else nn.initializers.zeros
+        bias_init = inverse_softplus_dt_bias() if sizes.dt_bias_init == "inverse_softplus" else nn.initializers.zeros
         dt_bias = self.param("dt_proj_bias", bias_init, (d_inner,))
         a_log = self.param(
             "A_log",
             lambda key, shape: jnp.log(jnp.broadcast_to(jnp.arange(1, shape[1] + 1, dtype=jnp.float32), shape)),
-            (d_inner, self.d_state),
+            (d_inner, sizes.d_state),
         )
         d_skip = self.param("D", nn.initializers.ones, (d_inner,))
         return ssm.selective_scan(
             x, dt, -jnp.exp(a_log), b, c, D=d_skip, z=z, delta_bias=dt_bias, delta_softplus=True,
-            method=self.scan_method,
+            method=sizes.scan_method,
         )
 
 
 class BiMambaMixer(nn.Module):
     """Bidirectional Mamba mixer. [batch, L, d_model] -> [batch, L, d_model].
 
-    ``depth`` (the number of blocks) scales out_proj's init by 1/sqrt(depth), as VideoMamba does.
+    ``config.depth`` (the number of blocks) scales out_proj's init by 1/sqrt(depth), as VideoMamba does.
     """
 
-    d_state: int = 16
-    d_conv: int = 4
-    expand: int = 2
-    dt_rank: int = 12
-    depth: int = 24
-    dt_bias_init: str = "inverse_softplus"
-    scan_method: str = "auto"
+    config: MambaConfig = MambaConfig()
 
     @nn.compact
     def __call__(self, hidden: jax.Array) -> jax.Array:
         d_model = hidden.shape[-1]
-        d_inner = self.expand * d_model
+        d_inner = self.config.expand * d_model
         xz = nn.Dense(2 * d_inner, use_bias=False, kernel_init=trunc_normal_init, name="in_proj")(hidden)
         x, z = jnp.split(xz, 2, axis=-1)
-        branch = lambda name: SSMBranch(  # noqa: E731
-            self.d_state, self.d_conv, self.dt_rank, self.dt_bias_init, self.scan_method, name=name
-        )
-        y_forward = branch("forward")(x, z)
-        y_backward = branch("backward")(jnp.flip(x, axis=1), jnp.flip(z, axis=1))
-        scaled = lambda key, shape, dtype=jnp.float32: torch_default_init(key, shape, dtype) / math.sqrt(self.depth)  # noqa: E731
+        y_forward = SSMBranch(self.config, name="forward")(x, z)
+        y_backward = SSMBranch(self.config, name="backward")(jnp.flip(x, axis=1), jnp.flip(z, axis=1))
+        depth = self.config.depth
+        scaled = lambda key, shape, dtype=jnp.float32: torch_default_init(key, shape, dtype) / math.sqrt(depth)  # noqa: E731
         return nn.Dense(d_model, use_bias=False, kernel_init=scaled, name="out_proj")(
             y_forward + jnp.flip(y_backward, axis=1)
         )
@@ -119,19 +109,10 @@ class MambaBlock(nn.Module):
     residual [batch, L, d_model] (kept in float32), drop-path ``rate`` -> (residual, None).
     """
 
-    d_state: int
-    d_conv: int
-    expand: int
-    dt_rank: int
-    depth: int
-    dt_bias_init: str
-    scan_method: str
+    config: MambaConfig
     deterministic: bool
 
     @nn.compact
     def __call__(self, residual: jax.Array, rate: jax.Array):
-        hidden = BiMambaMixer(
-            self.d_state, self.d_conv, self.expand, self.dt_rank, self.depth, self.dt_bias_init,
-            self.scan_method, name="mixer",
-        )(RMSNorm(name="norm")(residual))
+        hidden = BiMambaMixer(self.config, name="mixer")(RMSNorm(name="norm")(residual))
         return residual + drop_path(self, hidden, rate, self.deterministic), None

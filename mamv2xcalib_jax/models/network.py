@@ -110,8 +110,7 @@ class Stage2Network(_FlowNetwork):
         c = self.config
         self.temporal_encoder = TemporalEncoder(
             c.temporal, c.patch_size, c.embed_dim, c.temporal_depth, c.temporal_head_dims[0], c.drop_path,
-            c.d_state, c.d_conv, c.expand, c.dt_rank, c.dt_bias_init, c.scan_method,
-            c.attention_heads, c.mlp_ratio,
+            mamba=c.mamba, heads=c.attention_heads, mlp_ratio=c.mlp_ratio,
         )
         self.temporal_head = QuaternionHead(c.temporal_head_dims[1:], c.identity_head_init)
         if c.temporal_residual:

@@ -16,6 +16,7 @@ import jax
 import jax.numpy as jnp
 
 from mamv2xcalib_jax.models.layers import torch_default_init, trunc_normal_init
+from mamv2xcalib_jax.models.config import MambaConfig
 from mamv2xcalib_jax.models.mamba import MambaBlock, RMSNorm
 from mamv2xcalib_jax.models.timesformer import DividedSpaceTimeBlock
 
@@ -49,7 +50,8 @@ class VideoTokens(nn.Module):
 class TemporalEncoder(nn.Module):
     """[B, T, h, iters*w, 2] flows -> [B, out_dim] sequence feature.
 
-    Attributes: kind ("mamba" or "timesformer"), the sizes of ``ModelConfig`` (see there).
+    Attributes: kind ("mamba" or "timesformer"), the sizes of ``ModelConfig`` (see there); ``depth``
+    blocks of either kind; ``mamba`` the Mamba blocks' sizes.
     """
 
     kind: str
@@ -58,12 +60,7 @@ class TemporalEncoder(nn.Module):
     depth: int
     out_dim: int
     drop_path: float
-    d_state: int = 16
-    d_conv: int = 4
-    expand: int = 2
-    dt_rank: int = 12
-    dt_bias_init: str = "inverse_softplus"
-    scan_method: str = "auto"
+    mamba: MambaConfig = MambaConfig()
     heads: int = 8
     mlp_ratio: int = 4
 
@@ -72,8 +69,7 @@ class TemporalEncoder(nn.Module):
         frames = flows.shape[1]
         x = VideoTokens(self.patch_size, self.dim, name="tokens")(flows).astype(jnp.float32)
         if self.kind == "mamba":
-            block, args = MambaBlock, (self.d_state, self.d_conv, self.expand, self.dt_rank, self.depth,
-                                       self.dt_bias_init, self.scan_method)
+            block, args = MambaBlock, (self.mamba,)
             final_norm = RMSNorm(name="norm_f")
         elif self.kind == "timesformer":
             block, args = DividedSpaceTimeBlock, (frames, self.heads, self.mlp_ratio)

@@ -18,13 +18,13 @@ import numpy as np
 from tqdm import tqdm
 
 from mamv2xcalib_jax.config import to_dict
-from mamv2xcalib_jax.data.loader import BatchLoader
-from mamv2xcalib_jax.data.records import FrameRecord
+from mamv2xcalib_jax.pipeline.loader import BatchLoader
+from mamv2xcalib_jax.readers.records import FrameRecord
 from mamv2xcalib_jax.devices import data_mesh, replicate, shard_batch
-from mamv2xcalib_jax.evaluation.cascade import CascadeStage, run_cascade
 from mamv2xcalib_jax.models.network import build_model, init_variables
-from mamv2xcalib_jax.training.checkpoint import RunCheckpoints
-from mamv2xcalib_jax.training.config import ExperimentConfig
+from mamv2xcalib_jax.checkpoints import RunCheckpoints, restore_variables
+from mamv2xcalib_jax.experiment import ExperimentConfig
+from mamv2xcalib_jax.inference import CascadeStage, run_cascade
 from mamv2xcalib_jax.training.optimizer import learning_rate_schedule, make_optimizer
 from mamv2xcalib_jax.training.state import TrainState, create_train_state
 from mamv2xcalib_jax.training.step import make_train_step
@@ -113,19 +113,6 @@ class MetricsLog:
             self.tensorboard.close()
 
 
-def load_stage1_params(path: Path) -> dict:
-    """The variables {"params", "batch_stats"} of a stage-1 run (its best checkpoint, else its last)."""
-    checkpoints = RunCheckpoints(path / "checkpoints" if (path / "checkpoints").exists() else path)
-    try:
-        restored = checkpoints.restore(None, which="best") or checkpoints.restore(None, which="last")
-    finally:
-        checkpoints.close()
-    if restored is None:
-        raise FileNotFoundError(f"no stage-1 checkpoint under {path}: train stage 1 first (make train-stage1)")
-    state = restored[0]
-    return {"params": {**state["frozen"], **state["trainable"]}, "batch_stats": state["batch_stats"]}
-
-
 class Trainer:
     """Holds what one run needs; ``run()`` trains until done, out of time, or interrupted."""
 
@@ -178,12 +165,12 @@ class Trainer:
         config = self.config
         variables = init_variables(config.model, config.train.stage, jax.random.PRNGKey(config.train.seed))
         if config.train.stage == 1 and config.train.init_from:
-            variables = load_stage1_params(Path(config.train.init_from))
+            variables, _, _ = restore_variables(Path(config.train.init_from))
             log.info("stage 1 starts from the weights of %s", config.train.init_from)
         if config.train.stage == 2:
             source = config.train.stage1_checkpoint
             path = Path(source) if source else self.run_dir.parent / f"stage1_{config.train.max_deg:g}deg"
-            stage1 = load_stage1_params(path)
+            stage1, _, _ = restore_variables(path)
             params = dict(variables["params"])
             batch_stats = dict(variables.get("batch_stats", {}))
             for name in STAGE1_MODULES:
@@ -259,7 +246,7 @@ class Trainer:
                     if self._phase(step) != phase:  # stage 2: unfreeze everything, fresh optimiser
                         phase = self._phase(step)
                         host = jax.device_get(state)
-                        variables = {"params": {**host.frozen, **host.trainable}, "batch_stats": host.batch_stats}
+                        variables = {"params": host.params, "batch_stats": host.batch_stats}
                         state = replicate(self._fresh_state(phase, variables, step), self.mesh)
                         optimizer, schedule, phase_start = self._optimizer(phase)
                         step_fn = make_train_step(self.model, config, optimizer,

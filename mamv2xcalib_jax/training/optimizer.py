@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import optax
 
-from mamv2xcalib_jax.training.config import TrainConfig
+from mamv2xcalib_jax.experiment import TrainConfig
 
 
 def learning_rate_schedule(config: TrainConfig, base_rate: float, steps_per_epoch: int, total_steps: int,

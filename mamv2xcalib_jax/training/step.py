@@ -1,33 +1,18 @@
-"""The jit-compiled train step and the forward pass it shares with evaluation."""
+"""The jit-compiled train step (the forward pass it shares with evaluation is in ``inference``)."""
 
 from __future__ import annotations
 
-from typing import Any, Callable
+from typing import Callable
 
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
 import optax
 
-from mamv2xcalib_jax.data.perturbations import perturbed_depth
+from mamv2xcalib_jax.experiment import ExperimentConfig
+from mamv2xcalib_jax.inference import Batch, final_prediction, network_inputs
 from mamv2xcalib_jax.losses import calibration_loss, masked_mean, quaternion_angle, sequence_loss
-from mamv2xcalib_jax.training.config import ExperimentConfig
 from mamv2xcalib_jax.training.state import TrainState
-
-Batch = dict[str, jax.Array]
-
-
-def network_inputs(batch: Batch, rotation: jax.Array, config: ExperimentConfig) -> tuple[jax.Array, jax.Array]:
-    """(image, depth) for the network, the depth projected with ``rotation`` applied to the points.
-
-    Args: batch: a pipeline batch ("image" [B,(T,)H,W,3], "points" [B,(T,)P,3], "point_mask",
-      "intrinsics"); rotation: [B, 3, 3], the rotation of the camera-frame points (the
-      perturbation, or what is left of it after a cascade stage).
-    Returns: image [B,(T,)H,W,3], depth [B,(T,)H,W,1].
-    """
-    depth = perturbed_depth(batch["points"], batch["point_mask"], rotation, batch["intrinsics"],
-                            config.data.height, config.data.width, config.data.max_depth)
-    return batch["image"], depth
 
 
 def _loss_points(batch: Batch) -> tuple[jax.Array, jax.Array]:
@@ -35,11 +20,6 @@ def _loss_points(batch: Batch) -> tuple[jax.Array, jax.Array]:
     points, mask = batch["points"], batch["point_mask"]
     batch_size = points.shape[0]
     return points.reshape(batch_size, -1, 3), mask.reshape(batch_size, -1)
-
-
-def final_prediction(output: Any) -> jax.Array:
-    """The network's rotation estimate [B, 4]: the last iteration in stage 1, the sequence's in stage 2."""
-    return output.quaternions[-1] if hasattr(output, "quaternions") else output.quaternion
 
 
 def make_train_step(model: nn.Module, config: ExperimentConfig, optimizer: optax.GradientTransformation,

@@ -1,0 +1,70 @@
+"""Calibration of a real camera: estimate the rotation drift of its nominal extrinsic.
+
+No ground truth is needed: every frame (or sequence) is projected with the extrinsic the data
+says, the trained cascade predicts the correction, and the per-sample corrections are averaged
+(the principal eigenvector of sum q q^T, which is sign-invariant) into one rotation. The corrected
+extrinsic is T_corrected = [C 0; 0 1] . T_nominal (a rotation about the camera centre).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Iterable, Sequence
+
+import numpy as np
+from jax.sharding import Mesh
+
+from mamv2xcalib_jax.inference import CascadeStage, run_cascade
+from mamv2xcalib_jax.geometry import (matrix_to_quaternion, matrix_to_roll_pitch_yaw, mean_quaternion,
+                                     quaternion_to_matrix)
+
+
+def average_rotation(rotations: np.ndarray) -> np.ndarray:
+    """The mean of per-sample corrections. [N, 3, 3] -> [3, 3] (``geometry.mean_quaternion``)."""
+    q = matrix_to_quaternion(np.asarray(rotations, np.float32))
+    return np.asarray(quaternion_to_matrix(mean_quaternion(q, axis=0)), np.float64)
+
+
+def _without_perturbation(batches: Iterable[dict]) -> Iterable[dict]:
+    for batch in batches:
+        batch = dict(batch)
+        size = batch["rotation"].shape[0]
+        batch["rotation"] = np.tile(np.eye(3, dtype=np.float32), (size, 1, 1))
+        batch["target"] = np.tile(np.array([1.0, 0.0, 0.0, 0.0], np.float32), (size, 1))
+        yield batch
+
+
+@dataclasses.dataclass
+class Calibration:
+    """correction: [3, 3] mean estimated correction; per_sample: [N, 3, 3]; sample_ids: [N];
+    spread_deg: angle of each sample's correction from the mean, [N]."""
+
+    correction: np.ndarray
+    per_sample: np.ndarray
+    sample_ids: np.ndarray
+    spread_deg: np.ndarray
+
+    def correct(self, lidar_to_camera: np.ndarray) -> np.ndarray:
+        """The corrected 4x4 extrinsic for a nominal one."""
+        rotation = np.eye(4)
+        rotation[:3, :3] = self.correction
+        return rotation @ np.asarray(lidar_to_camera, np.float64)
+
+    def summary(self) -> dict:
+        roll, pitch, yaw = np.rad2deg(np.asarray(matrix_to_roll_pitch_yaw(self.correction.astype(np.float32))))
+        angle = np.rad2deg(np.arccos(np.clip((np.trace(self.correction) - 1) / 2, -1, 1)))
+        return {"correction_deg": float(angle), "roll_deg": float(roll), "pitch_deg": float(pitch),
+                "yaw_deg": float(yaw), "samples": int(len(self.sample_ids)),
+                "spread_deg_median": float(np.median(self.spread_deg)),
+                "spread_deg_p95": float(np.percentile(self.spread_deg, 95)),
+                "correction_matrix": self.correction.tolist()}
+
+
+def calibrate(stages: Sequence[CascadeStage], batches: Iterable[dict], mesh: Mesh, total: int | None = None,
+              progress: bool = False) -> Calibration:
+    """Run the cascade on unperturbed batches and average the corrections."""
+    result = run_cascade(stages, _without_perturbation(batches), mesh, total=total, progress=progress)
+    mean = average_rotation(result.corrections)
+    relative = np.einsum("nji,jk->nik", result.corrections.astype(np.float64), mean)
+    spread = np.rad2deg(np.arccos(np.clip((np.trace(relative, axis1=1, axis2=2) - 1) / 2, -1, 1)))
+    return Calibration(mean, result.corrections, result.sample_ids, spread)

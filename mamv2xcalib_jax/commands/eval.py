@@ -1,0 +1,128 @@
+"""`mamv2xcalib eval`: the paper's table for the trained models of a run folder.
+
+By default every stage-1 model of the run is evaluated as a cascade (largest range first), and,
+if stage-2 models exist, the stage-2 cascade too, over the test split with its fixed
+perturbation file. Results go to ``<run-dir>/eval/<split>/``: results.json, results.md, the
+per-sample errors (``stage_1_samples.csv``, ``stage_2_samples.csv``: one row per frame or sequence,
+with its drive, frame ids and distance) and reprojection pictures. Samples within
+``--near-distance`` of the camera are also summarised on their own.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import logging
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+HELP = "evaluate one model or a cascade on the test split and print the paper's error table"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from mamv2xcalib_jax.commands.common import add_common_arguments
+
+    add_common_arguments(parser)
+    parser.add_argument("--split", default="test", choices=("train", "val", "test"))
+    parser.add_argument("--stage", type=int, default=None, choices=(1, 2),
+                        help="evaluate only this stage's models (default: both, where trained)")
+    parser.add_argument("--models", nargs="*", default=None, metavar="RUN_SUBDIR",
+                        help="explicit cascade, in order, e.g. stage1_20deg stage1_10deg (default: all of a stage)")
+    parser.add_argument("--max-deg", type=float, default=None,
+                        help="perturbation range of the test set (default: the first model's range)")
+    parser.add_argument("--checkpoint", default="best", choices=("best", "last"))
+    parser.add_argument("--figures", type=int, default=4, help="reprojection pictures to draw")
+    parser.add_argument("--max-batches", type=int, default=None, help="evaluate only this many batches")
+    parser.add_argument("--near-distance", type=float, default=10.0, metavar="METRES",
+                        help="also summarise the samples whose vehicle LiDAR is within this distance of the "
+                             "camera (the paper's V2X-Seq test filter: 10 m); 0 turns it off")
+
+
+def run(args: argparse.Namespace) -> int:
+    from mamv2xcalib_jax.pipeline.loader import BatchLoader
+    from mamv2xcalib_jax.devices import data_mesh, initialize_distributed
+    from mamv2xcalib_jax.evaluation.cascade import run_cascade
+    from mamv2xcalib_jax.evaluation.models import find_stage_runs, restore_stage
+    from mamv2xcalib_jax.evaluation.pictures import draw_reprojections
+    from mamv2xcalib_jax.evaluation.sample_table import sample_distances, write_sample_errors
+    from mamv2xcalib_jax.metrics import format_table, summarize
+    from mamv2xcalib_jax.commands.common import config_from_args, configure_logging, peak_memory_gb
+    from mamv2xcalib_jax.datasets import load_split_frames, resolve_data_root
+
+    configure_logging()
+    initialize_distributed()
+    if args.models:
+        cascades = {"custom": [args.run_dir / name for name in args.models]}
+    else:
+        stages = [args.stage] if args.stage else [1, 2]
+        cascades = {f"stage {s}": find_stage_runs(args.run_dir, s) for s in stages}
+        cascades = {name: paths for name, paths in cascades.items() if paths}
+    if not cascades:
+        print(f"no trained models under {args.run_dir}: run `make train-stage1` first", file=sys.stderr)
+        return 2
+    root = resolve_data_root(args.data, args.cache_dir, progress=not args.no_progress)
+    mesh = data_mesh()
+    out_dir = args.run_dir / "eval" / args.split
+    out_dir.mkdir(parents=True, exist_ok=True)
+    report, rows = {}, []
+    started = time.perf_counter()
+    frames = load_split_frames(root, args.split)
+
+    def evaluate(stages, config, max_deg):
+        loader = BatchLoader(frames, config.data, args.split, config.train.seed, max_deg,
+                             perturbation_dir=root / "perturbations", pad_to_multiple=mesh.devices.size)
+        with contextlib.closing(loader):
+            result = run_cascade(stages, loader, mesh, total=len(loader), progress=not args.no_progress,
+                                 max_batches=args.max_batches)
+        return loader, result
+
+    for name, paths in cascades.items():
+        eval_config = config_from_args(args, stage=int(name[-1]) if name != "custom" else 1)
+        stages = [restore_stage(path, eval_config, args.checkpoint) for path in paths]
+        config = stages[0].config
+        if len({s.config.data.frames for s in stages}) != 1:
+            raise ValueError(f"cascade {name} mixes single-frame and sequence models: {[str(p) for p in paths]}")
+        max_deg = args.max_deg if args.max_deg is not None else config.train.max_deg
+        loader, result = evaluate(stages, config, max_deg)
+        summaries = {label: summarize(errors) for label, errors in result.errors.items()}
+        # On sequences, the stage-1 model of the same range on the same samples: its last frame's
+        # estimate and the mean of its T estimates (the paper's fusion baselines).
+        stage1 = args.run_dir / f"stage1_{config.train.max_deg:g}deg"
+        if config.data.frames > 1 and (stage1 / "checkpoints").exists():
+            for fusion in ("last", "mean"):
+                baseline = restore_stage(stage1, config, args.checkpoint, fusion=fusion)
+                _, baseline_result = evaluate([baseline], config, max_deg)
+                if not np.array_equal(baseline_result.sample_ids, result.sample_ids):
+                    raise RuntimeError("the fusion baseline saw other samples than the cascade")
+                result.errors[baseline.label] = baseline_result.errors[baseline.label]
+                summaries[baseline.label] = summarize(baseline_result.errors[baseline.label])
+        samples_csv = write_sample_errors(out_dir / f"{name.replace(' ', '_')}_samples.csv", result, loader)
+        report[name] = {"models": [str(p) for p in paths], "max_deg": max_deg, "split": args.split,
+                        "summaries": summaries, "samples_csv": str(samples_csv)}
+        if args.near_distance > 0:
+            near = sample_distances(result, loader) <= args.near_distance
+            print(f"{name}: {int(near.sum())} of {near.size} samples within {args.near_distance:g} m of the camera")
+            report[name]["near"] = {"max_distance_m": args.near_distance, "samples": int(near.sum())}
+            if near.any():
+                summaries.update({f"{label}, <= {args.near_distance:g} m": summarize({k: v[near] for k, v in e.items()})
+                                  for label, e in result.errors.items()})
+        rows += [(f"{name}: {label}", summary) for label, summary in summaries.items()]
+        if args.figures:
+            report[name]["figures"] = [str(p) for p in draw_reprojections(
+                loader, result, stages, out_dir / "figures" / name.replace(" ", "_"), args.figures)]
+    table = format_table(rows)
+    print(table)
+    report["seconds"] = round(time.perf_counter() - started, 1)
+    report["peak_memory_gb"] = round(peak_memory_gb(), 2)
+    report["devices"] = int(mesh.devices.size)
+    (out_dir / "results.json").write_text(json.dumps(report, indent=2))
+    (out_dir / "results.md").write_text(
+        f"# Evaluation on {root} ({args.split})\n\nErrors in degrees; std is the sample std (ddof=1); "
+        "roll/pitch/yaw of the residual rotation in the R = Rx.Ry.Rz convention.\n\n" + table + "\n")
+    print(f"wrote {out_dir / 'results.json'} and {out_dir / 'results.md'}; "
+          f"{report['seconds']} s, peak memory {report['peak_memory_gb']} GB")
+    return 0

@@ -1,0 +1,190 @@
+"""Inference: the network's inputs from a batch, its final prediction, the compiled predictor of
+one trained model, and the cascade (20 -> 10 -> 5 -> 2 -> 1 deg) that training's validation,
+``eval`` and ``calibrate`` all run.
+
+Each stage sees the depth map re-projected with what is left of the perturbation after the
+stages before it; the RGB stays. Stage k predicts a correction C_k; the running estimate is
+C_k ... C_1 (the last stage's correction applied last), so the points of the initial projection
+p_init = R_err p are corrected to C_k ... C_1 R_err p. The final error compares C_k ... C_1 with
+the true correction R_err^T.
+
+The loop is the same on one device or N: each batch is sharded over the "data" axis of a mesh,
+the last partial batch is padded by the loader and masked here, so every sample counts once.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import re
+from pathlib import Path
+from typing import Any, Callable, Iterable, Sequence
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import Mesh
+from tqdm import tqdm
+
+from mamv2xcalib_jax.checkpoints import restore_variables
+from mamv2xcalib_jax.config import from_dict
+from mamv2xcalib_jax.devices import replicate, shard_batch
+from mamv2xcalib_jax.experiment import ExperimentConfig
+from mamv2xcalib_jax.geometry import matrix_to_quaternion, mean_quaternion, perturbed_depth, quaternion_to_matrix
+from mamv2xcalib_jax.metrics import rotation_errors
+from mamv2xcalib_jax.models.network import build_model
+
+Batch = dict[str, jax.Array]
+
+
+def network_inputs(batch: Batch, rotation: jax.Array, config: ExperimentConfig) -> tuple[jax.Array, jax.Array]:
+    """(image, depth) for the network, the depth projected with ``rotation`` applied to the points.
+
+    Args: batch: a pipeline batch ("image" [B,(T,)H,W,3], "points" [B,(T,)P,3], "point_mask",
+      "intrinsics"); rotation: [B, 3, 3], the rotation of the camera-frame points (the
+      perturbation, or what is left of it after a cascade stage).
+    Returns: image [B,(T,)H,W,3], depth [B,(T,)H,W,1].
+    """
+    depth = perturbed_depth(batch["points"], batch["point_mask"], rotation, batch["intrinsics"],
+                            config.data.height, config.data.width, config.data.max_depth)
+    return batch["image"], depth
+
+
+def final_prediction(output: Any) -> jax.Array:
+    """The network's rotation estimate [B, 4]: the last iteration in stage 1, the sequence's in stage 2."""
+    return output.quaternions[-1] if hasattr(output, "quaternions") else output.quaternion
+
+
+FUSIONS = ("last", "mean")
+
+
+@dataclasses.dataclass(frozen=True)
+class CascadeStage:
+    """One trained model of a cascade: its label (e.g. "20deg stage 1"), network and variables.
+
+    ``fusion`` runs a single-frame model on T-frame samples, the baselines of the paper's fusion
+    table: "last" keeps the last frame's estimate, "mean" averages the T estimates.
+    """
+
+    label: str
+    model: nn.Module
+    variables: dict
+    config: ExperimentConfig
+    fusion: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.fusion is not None and self.fusion not in FUSIONS:
+            raise ValueError(f"fusion must be one of {FUSIONS} or None, got {self.fusion!r}")
+
+
+def make_stage_predictor(stage: CascadeStage) -> Callable[[dict, dict, jax.Array], jax.Array]:
+    """A jitted ``predict(variables, batch, rotation) -> correction [B, 3, 3]`` in inference mode.
+
+    ``rotation`` [B, 3, 3] is the rotation of the camera-frame points the depth map is built with.
+    The function is cached per (network, config, fusion), so that repeated validations during
+    training reuse one compilation.
+    """
+    return _predictor(stage.model, stage.config, stage.fusion)
+
+
+_rotation_errors = jax.jit(rotation_errors)
+
+
+@functools.lru_cache(maxsize=32)
+def _predictor(model: nn.Module, config: ExperimentConfig, fusion: str | None):
+    def predict(variables: dict, batch: dict, rotation: jax.Array) -> jax.Array:
+        image, depth = network_inputs(batch, rotation, config)
+        if fusion is None:
+            output = model.apply(variables, image, depth, train=False)
+            return quaternion_to_matrix(final_prediction(output))
+        batch_size, frames = image.shape[:2]
+        fold = lambda x: x.reshape((batch_size * frames,) + x.shape[2:])  # noqa: E731
+        output = model.apply(variables, fold(image), fold(depth), train=False)
+        per_frame = final_prediction(output).reshape(batch_size, frames, 4)
+        fused = per_frame[:, -1] if fusion == "last" else mean_quaternion(per_frame, axis=1)
+        return quaternion_to_matrix(fused)
+
+    return jax.jit(predict)
+
+
+@dataclasses.dataclass
+class CascadeResult:
+    """Per-stage errors of every real sample, in loader order.
+
+    errors[label] = {"total", "roll", "pitch", "yaw"} -> [num_samples] degrees after that stage;
+    "initial" holds the errors before any correction. perturbations: [num_samples, 3, 3] the
+    rotation R_err of each sample; corrections: [num_samples, 3, 3] the final estimate;
+    sample_ids: [num_samples].
+    """
+
+    errors: dict[str, dict[str, np.ndarray]]
+    perturbations: np.ndarray
+    corrections: np.ndarray
+    sample_ids: np.ndarray
+
+
+def run_cascade(stages: Sequence[CascadeStage], batches: Iterable[dict], mesh: Mesh,
+                total: int | None = None, progress: bool = False, max_batches: int | None = None) -> CascadeResult:
+    """Evaluate ``stages`` in order over ``batches`` (pipeline batches with "rotation" and "target")."""
+    predictors = [make_stage_predictor(stage) for stage in stages]
+    variables = [replicate(stage.variables, mesh) for stage in stages]
+    labels = ["initial"] + [stage.label for stage in stages]
+    if len(set(labels)) != len(labels):
+        raise ValueError(f"cascade stage labels must be unique (and not 'initial'): {labels[1:]}")
+    collected: dict[str, list[dict[str, np.ndarray]]] = {label: [] for label in labels}
+    perturbations, corrections, ids = [], [], []
+    iterator = tqdm(batches, total=total, desc="eval", unit="batch", disable=not progress, dynamic_ncols=True)
+    for index, host_batch in enumerate(iterator):
+        if max_batches is not None and index >= max_batches:
+            break
+        real = np.asarray(host_batch["sample_mask"]) > 0
+        batch = shard_batch(host_batch, mesh)
+        target = batch["target"]
+        estimate = jnp.broadcast_to(jnp.eye(3, dtype=jnp.float32), batch["rotation"].shape)
+
+        def record(label: str, estimate: jax.Array) -> None:
+            errors = _rotation_errors(matrix_to_quaternion(estimate), target)
+            collected[label].append({k: np.asarray(v)[real] for k, v in errors.items()})
+
+        record("initial", estimate)
+        for stage, predict, stage_variables in zip(stages, predictors, variables):
+            correction = predict(stage_variables, batch, estimate @ batch["rotation"])
+            estimate = correction @ estimate
+            record(stage.label, estimate)
+        perturbations.append(np.asarray(host_batch["rotation"])[real])
+        corrections.append(np.asarray(estimate)[real])
+        ids.append(np.asarray(host_batch["sample_id"])[real])
+    if not ids:
+        raise ValueError("the evaluation saw no batch: is the split empty after filtering?")
+    errors = {label: {k: np.concatenate([c[k] for c in chunks]) for k in chunks[0]}
+              for label, chunks in collected.items()}
+    return CascadeResult(errors=errors, perturbations=np.concatenate(perturbations),
+                         corrections=np.concatenate(corrections), sample_ids=np.concatenate(ids))
+
+
+_STAGE_DIR = re.compile(r"^stage(?P<stage>[12])_(?P<deg>[0-9.]+)deg$")
+
+
+def find_stage_runs(run_dir: Path, stage: int) -> list[Path]:
+    """The ``stage<stage>_<deg>deg`` folders of ``run_dir`` that hold checkpoints, largest range first."""
+    found = []
+    for path in Path(run_dir).glob(f"stage{stage}_*deg"):
+        match = _STAGE_DIR.match(path.name)
+        if match and (path / "checkpoints").exists():
+            found.append((float(match["deg"]), path))
+    return [path for _, path in sorted(found, reverse=True)]
+
+
+def restore_stage(path: Path, eval_config: ExperimentConfig, which: str = "best",
+                  fusion: str | None = None) -> CascadeStage:
+    """A cascade stage from a run folder: the network of its own config, its best (or last)
+    checkpoint, and the evaluation's data settings at that network's input size. ``fusion``
+    runs a stage-1 model on sequences (see ``CascadeStage``)."""
+    variables, record, step = restore_variables(path, which)
+    trained = from_dict(ExperimentConfig, record["config"])
+    config = dataclasses.replace(eval_config, model=trained.model, train=trained.train).resolve()
+    label = f"stage {trained.train.stage} +-{trained.train.max_deg:g}deg (step {step})"
+    if fusion is not None:
+        label += f", {fusion} of T frames" if fusion == "mean" else ", last frame"
+    return CascadeStage(label, build_model(trained.model, trained.train.stage), variables, config, fusion)
