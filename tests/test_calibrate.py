@@ -5,13 +5,13 @@ import jax.numpy as jnp
 import numpy as np
 
 from conftest import TINY_MODEL
-from mamv2xcalib_jax.readers import load_frames
-from mamv2xcalib_jax.pipeline.loader import BatchLoader
-from mamv2xcalib_jax.devices import data_mesh
 from mamv2xcalib_jax.calibration.network_estimate import average_rotation, calibrate
-from mamv2xcalib_jax.inference import CascadeStage
-from mamv2xcalib_jax.geometry import euler_xyz_to_matrix, matrix_to_quaternion, rotation_angle
+from mamv2xcalib_jax.devices import data_mesh
 from mamv2xcalib_jax.experiment import experiment_preset
+from mamv2xcalib_jax.geometry import euler_xyz_to_matrix, matrix_to_quaternion, rotation_angle
+from mamv2xcalib_jax.inference import CascadeStage
+from mamv2xcalib_jax.pipeline.loader import BatchLoader
+from mamv2xcalib_jax.readers import load_frames
 from test_evaluation import FixedCorrection
 
 

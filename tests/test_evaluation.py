@@ -16,9 +16,9 @@ import numpy as np
 
 from conftest import TINY_MODEL
 from mamv2xcalib_jax.devices import data_mesh
-from mamv2xcalib_jax.inference import CascadeStage, run_cascade
-from mamv2xcalib_jax.geometry import euler_xyz_to_matrix, matrix_to_quaternion, rotation_angle
 from mamv2xcalib_jax.experiment import experiment_preset
+from mamv2xcalib_jax.geometry import euler_xyz_to_matrix, matrix_to_quaternion, rotation_angle
+from mamv2xcalib_jax.inference import CascadeStage, run_cascade
 
 
 class _Output(NamedTuple):
@@ -67,12 +67,12 @@ import json, sys
 import jax, numpy as np
 sys.path.insert(0, sys.argv[2])
 from conftest import TINY_MODEL
-from mamv2xcalib_jax.readers import load_frames
-from mamv2xcalib_jax.pipeline.loader import BatchLoader
 from mamv2xcalib_jax.devices import data_mesh
+from mamv2xcalib_jax.experiment import experiment_preset
 from mamv2xcalib_jax.inference import CascadeStage, run_cascade
 from mamv2xcalib_jax.models.network import build_model, init_variables
-from mamv2xcalib_jax.experiment import experiment_preset
+from mamv2xcalib_jax.pipeline.loader import BatchLoader
+from mamv2xcalib_jax.readers import load_frames
 
 assert len(jax.devices()) == 4, jax.devices()
 config = experiment_preset("cpu", 1, TINY_MODEL + ["data.batch_size=3"])

@@ -15,8 +15,8 @@ import pytest
 from mamv2xcalib_jax.cli import main
 from mamv2xcalib_jax.config import override
 from mamv2xcalib_jax.models.config import MambaConfig, ModelConfig, model_preset
-from mamv2xcalib_jax.models.summary import abstract_variables, count
 from mamv2xcalib_jax.models.network import build_model, example_inputs, init_variables
+from mamv2xcalib_jax.models.summary import abstract_variables, count
 
 TINY = ModelConfig(
     height=32, width=64, iters_stage1=2, iters_stage2=2, frames=2,

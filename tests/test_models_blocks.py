@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from mamv2xcalib_jax import correlation
+from mamv2xcalib_jax.models.config import MambaConfig
 from mamv2xcalib_jax.models.encoders import resize_align_corners
 from mamv2xcalib_jax.models.layers import drop_path
-from mamv2xcalib_jax.models.config import MambaConfig
 from mamv2xcalib_jax.models.mamba import BiMambaMixer
 from mamv2xcalib_jax.models.update import UpdateCell, update_loop
 

@@ -13,9 +13,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from mamv2xcalib_jax.geometry import perturbed_depth
 from mamv2xcalib_jax.pipeline.config import DataConfig, data_preset
 from mamv2xcalib_jax.pipeline.loader import BatchLoader
-from mamv2xcalib_jax.geometry import perturbed_depth
 from mamv2xcalib_jax.pipeline.perturbations import (
     eval_angles,
     largest_rotation_deg,

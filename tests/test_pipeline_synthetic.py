@@ -9,8 +9,8 @@ import pytest
 
 from mamv2xcalib_jax.geometry import perturbed_depth
 from mamv2xcalib_jax.pipeline import BatchLoader, DataConfig
-from mamv2xcalib_jax.readers import load_frames
 from mamv2xcalib_jax.pipeline.perturbations import perturbation_file_path
+from mamv2xcalib_jax.readers import load_frames
 from mamv2xcalib_jax.synthetic.lidar import LidarConfig
 from mamv2xcalib_jax.synthetic.writer import BenchmarkConfig, generate
 

@@ -12,12 +12,12 @@ import numpy as np
 import pytest
 
 from conftest import TINY_MODEL
-from mamv2xcalib_jax.readers import load_frames
-from mamv2xcalib_jax.pipeline.loader import BatchLoader
-from mamv2xcalib_jax.models.network import build_model, init_variables
-from mamv2xcalib_jax.training import loop
 from mamv2xcalib_jax.checkpoints import restore_variables
 from mamv2xcalib_jax.experiment import experiment_preset
+from mamv2xcalib_jax.models.network import build_model, init_variables
+from mamv2xcalib_jax.pipeline.loader import BatchLoader
+from mamv2xcalib_jax.readers import load_frames
+from mamv2xcalib_jax.training import loop
 from mamv2xcalib_jax.training.optimizer import learning_rate_schedule, make_optimizer
 from mamv2xcalib_jax.training.state import create_train_state
 from mamv2xcalib_jax.training.step import make_train_step

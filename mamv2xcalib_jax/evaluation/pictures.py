@@ -8,8 +8,8 @@ from typing import Sequence
 import cv2
 import numpy as np
 
-from mamv2xcalib_jax.readers import read_image, read_point_cloud
 from mamv2xcalib_jax.inference import CascadeResult
+from mamv2xcalib_jax.readers import read_image, read_point_cloud
 from mamv2xcalib_jax.visualize import label, lidar_to_camera_points, overlay_points, resize_for_display
 
 

@@ -15,8 +15,8 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
-from mamv2xcalib_jax.models.layers import torch_default_init, trunc_normal_init
 from mamv2xcalib_jax.models.config import MambaConfig
+from mamv2xcalib_jax.models.layers import torch_default_init, trunc_normal_init
 from mamv2xcalib_jax.models.mamba import MambaBlock, RMSNorm
 from mamv2xcalib_jax.models.timesformer import DividedSpaceTimeBlock
 

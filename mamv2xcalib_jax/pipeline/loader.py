@@ -34,9 +34,9 @@ from tqdm import tqdm
 
 from mamv2xcalib_jax.pipeline.config import DataConfig
 from mamv2xcalib_jax.pipeline.perturbations import eval_angles, largest_rotation_deg, rotation_and_target, training_angles
-from mamv2xcalib_jax.readers.records import DataError, FrameRecord, data_error
 from mamv2xcalib_jax.pipeline.samples import BAD_FILE, FrameSkipped, PipelineStats, PreparedFrame, on_host, prepare_frame
 from mamv2xcalib_jax.pipeline.sequences import consecutive_sequences
+from mamv2xcalib_jax.readers.records import DataError, FrameRecord, data_error
 
 SPLITS = ("train", "val", "test")
 _PERMUTATION_STREAM, _GROUPING_STREAM = 2, 3

@@ -20,8 +20,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mamv2xcalib_jax.readers.records import data_error
 from mamv2xcalib_jax.pipeline.samples import on_host
+from mamv2xcalib_jax.readers.records import data_error
 from mamv2xcalib_jax.geometry import (
     euler_xyz_to_matrix,
     matrix_to_quaternion,

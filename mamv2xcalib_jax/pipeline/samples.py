@@ -15,11 +15,11 @@ import cv2
 import jax
 import numpy as np
 
+from mamv2xcalib_jax.geometry import scale_intrinsics
 from mamv2xcalib_jax.pipeline.config import DataConfig
 from mamv2xcalib_jax.readers.images import read_image
 from mamv2xcalib_jax.readers.pointcloud import filter_range, read_point_cloud_with_count
 from mamv2xcalib_jax.readers.records import DataError, FrameRecord, data_error
-from mamv2xcalib_jax.geometry import scale_intrinsics
 
 IMAGENET_MEAN = np.array([0.485, 0.456, 0.406], np.float32)
 IMAGENET_STD = np.array([0.229, 0.224, 0.225], np.float32)

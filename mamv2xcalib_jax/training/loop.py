@@ -17,14 +17,14 @@ import jax.numpy as jnp
 import numpy as np
 from tqdm import tqdm
 
-from mamv2xcalib_jax.config import to_dict
-from mamv2xcalib_jax.pipeline.loader import BatchLoader
-from mamv2xcalib_jax.readers.records import FrameRecord
-from mamv2xcalib_jax.devices import data_mesh, replicate, shard_batch
-from mamv2xcalib_jax.models.network import build_model, init_variables
 from mamv2xcalib_jax.checkpoints import RunCheckpoints, restore_variables
+from mamv2xcalib_jax.config import to_dict
+from mamv2xcalib_jax.devices import data_mesh, replicate, shard_batch
 from mamv2xcalib_jax.experiment import ExperimentConfig
 from mamv2xcalib_jax.inference import CascadeStage, run_cascade
+from mamv2xcalib_jax.models.network import build_model, init_variables
+from mamv2xcalib_jax.pipeline.loader import BatchLoader
+from mamv2xcalib_jax.readers.records import FrameRecord
 from mamv2xcalib_jax.training.optimizer import learning_rate_schedule, make_optimizer
 from mamv2xcalib_jax.training.state import TrainState, create_train_state
 from mamv2xcalib_jax.training.step import make_train_step
