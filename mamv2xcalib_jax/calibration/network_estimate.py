@@ -15,8 +15,8 @@ import numpy as np
 from jax.sharding import Mesh
 
 from mamv2xcalib_jax.geometry import (matrix_to_quaternion, matrix_to_roll_pitch_yaw, mean_quaternion,
-from mamv2xcalib_jax.inference import CascadeStage, run_cascade
                                      quaternion_to_matrix)
+from mamv2xcalib_jax.inference import CascadeStage, run_cascade
 
 
 def average_rotation(rotations: np.ndarray) -> np.ndarray:
