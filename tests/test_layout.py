@@ -51,6 +51,11 @@ def test_no_import_crosses_the_layers(source, forbidden):
     assert not {m: i for m, i in crossing.items() if i}
 
 
+def test_every_import_names_a_module_that_exists():
+    missing = {m: sorted(i for i in imports if i not in GRAPH) for m, imports in GRAPH.items()}
+    assert not {m: i for m, i in missing.items() if i}
+
+
 def test_only_the_cli_imports_the_commands():
     importers = {m for m, imports in GRAPH.items()
                  if not _in(m, "mamv2xcalib_jax.commands") and any(_in(i, "mamv2xcalib_jax.commands") for i in imports)}

@@ -27,7 +27,7 @@ def run(args: argparse.Namespace) -> int:
     from mamv2xcalib_jax.pipeline.loader import BatchLoader
     from mamv2xcalib_jax.devices import data_mesh, initialize_distributed
     from mamv2xcalib_jax.calibration.network_estimate import calibrate
-    from mamv2xcalib_jax.evaluation.models import restore_stage
+    from mamv2xcalib_jax.inference import restore_stage
     from mamv2xcalib_jax.commands.common import config_from_args, configure_logging
 
     configure_logging()

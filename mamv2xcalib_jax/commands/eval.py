@@ -45,8 +45,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from mamv2xcalib_jax.pipeline.loader import BatchLoader
     from mamv2xcalib_jax.devices import data_mesh, initialize_distributed
-    from mamv2xcalib_jax.evaluation.cascade import run_cascade
-    from mamv2xcalib_jax.evaluation.models import find_stage_runs, restore_stage
+    from mamv2xcalib_jax.inference import find_stage_runs, restore_stage, run_cascade
     from mamv2xcalib_jax.evaluation.pictures import draw_reprojections
     from mamv2xcalib_jax.evaluation.sample_table import sample_distances, write_sample_errors
     from mamv2xcalib_jax.metrics import format_table, summarize
