@@ -7,12 +7,12 @@ from mamv2xcalib_jax.readers.frame_folder import read_frame_folder
 from mamv2xcalib_jax.readers.images import read_image, read_image_size
 from mamv2xcalib_jax.readers.layout import detect_layout, load_frames
 from mamv2xcalib_jax.readers.pointcloud import read_point_cloud, read_point_cloud_with_count, write_pcd, filter_range
-from mamv2xcalib_jax.readers.records import DataError, FrameRecord, make_record
+from mamv2xcalib_jax.readers.records import CALIBRATION_FORMATS, CalibrationSource, DataError, FrameRecord, make_record
 from mamv2xcalib_jax.readers.tumtraf import TUMTRAF_RANGE, read_tumtraf
 from mamv2xcalib_jax.readers.v2x_seq import compose_vehicle_lidar_to_camera, read_v2x_seq
 
 __all__ = [
-    "DataError", "FrameRecord", "TUMTRAF_RANGE", "compose_vehicle_lidar_to_camera", "detect_layout", "filter_range",
-    "load_frames", "make_record", "read_frame_folder", "read_image", "read_image_size", "read_point_cloud",
+    "CALIBRATION_FORMATS", "CalibrationSource", "DataError", "FrameRecord", "TUMTRAF_RANGE",
+    "compose_vehicle_lidar_to_camera", "detect_layout", "filter_range", "load_frames", "make_record", "read_frame_folder", "read_image", "read_image_size", "read_point_cloud",
     "read_point_cloud_with_count", "read_tumtraf", "read_v2x_seq", "write_pcd",
 ]

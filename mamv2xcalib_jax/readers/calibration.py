@@ -103,12 +103,18 @@ def parse_key_value_text(path: pathlib.Path, frame: str | None = None) -> dict[s
     return entries
 
 
+def kitti_camera_offset(P2: np.ndarray) -> np.ndarray:
+    """[4, 4] translation from rectified camera 0 to camera 2, [I | K^-1 P2[:, 3]], for a [3, 4] P2 = K [I | b]."""
+    return rigid_transform(np.eye(3), np.linalg.solve(P2[:, :3], P2[:, 3]))
+
+
 def read_text_calibration(path: pathlib.Path, frame: str | None = None):
     """Reads an OpenCalib calib.txt (K, D, T lines) or a KITTI calib file (P2, R0_rect, Tr_velo_to_cam).
 
     Returns:
-      (K [3, 3], lidar_to_camera [4, 4], distortion [k] or None), float64. For KITTI the camera is
-      camera 2 (rectified): lidar_to_camera = [I | K^-1 P2[:, 3]] R0_rect Tr_velo_to_cam.
+      (K [3, 3], lidar_to_camera [4, 4], distortion [k] or None, format), the arrays float64, format
+      "kitti" or "opencalib_txt". For KITTI the camera is camera 2 (rectified):
+      lidar_to_camera = kitti_camera_offset(P2) R0_rect Tr_velo_to_cam.
 
     Raises:
       DataError: naming the missing key, the file and the frame.
@@ -123,14 +129,13 @@ def read_text_calibration(path: pathlib.Path, frame: str | None = None):
         K = P2[:, :3]
         rect = rigid_transform(as_matrix(entries["R0_rect"], [(3, 3)], "R0_rect", path, frame), np.zeros(3))
         velo = to_homogeneous(as_matrix(entries["Tr_velo_to_cam"], [(3, 4)], "Tr_velo_to_cam", path, frame))
-        offset = rigid_transform(np.eye(3), np.linalg.solve(K, P2[:, 3]))
-        return K, offset @ rect @ velo, distortion
+        return K, kitti_camera_offset(P2) @ rect @ velo, distortion, "kitti"
     for key in ("K", "T"):
         if key not in entries:
             raise data_error(f"missing calibration key {key!r} (expected K:, T: and optional D: lines)", path, frame)
     K = as_matrix(entries["K"], [(3, 3)], "K", path, frame)
     T = to_homogeneous(as_matrix(entries["T"], [(4, 4), (3, 4)], "T", path, frame))
-    return K, check_rotation(T, "T", path, frame), distortion
+    return K, check_rotation(T, "T", path, frame), distortion, "opencalib_txt"
 
 
 def _single_entry(tree: Any, path: pathlib.Path, frame: str | None) -> Mapping:

@@ -16,6 +16,15 @@ Calibration formats:
   * JSON {"K": 3x3 or 9, "lidar_to_camera": 4x4 / 3x4 / 16 / 12, "distortion": [...] optional}.
   * OpenCalib JSONs: param.cam_K.data (3x3), param.cam_dist.data; param.sensor_calib.data (4x4).
 
+Cameras: a camera is identified by its calibration source. Frames read with a folder-wide file
+(calib.txt, calib.json, the OpenCalib pair) belong to the camera named by that folder, relative to
+ROOT ("." for ROOT itself), so the OpenCalib frames ours/1, ours/2 and manual_calib/data are three
+cameras. Frames with per-frame files belong to the camera of the folder holding those files (for a
+sibling calib/ folder, the folder above it), unless their intrinsics (K and distortion) differ:
+then each distinct intrinsics is its own camera, "<folder>#1", "<folder>#2", ... in frame order.
+Every record carries its calibration_source (the file, and its format: "opencalib_txt", "kitti",
+"ours_json", or "opencalib_json" naming the extrinsic JSON of the pair).
+
 Record fields: frame_id is the cloud's path relative to ROOT without suffix; sequence_id the folder
 holding the frame (relative to ROOT); timestamp the stem read as a number when it is one (KITTI-style
 indices, so that consecutive_sequences sees missing indices as gaps), else 0. image_size comes from
@@ -25,6 +34,7 @@ used as stored. Folders train/, val/, test/ directly under ROOT act as splits.
 
 from __future__ import annotations
 
+import dataclasses
 import pathlib
 
 import numpy as np
@@ -40,7 +50,7 @@ from mamv2xcalib_jax.readers.calibration import (
     to_homogeneous,
 )
 from mamv2xcalib_jax.readers.images import read_image_size
-from mamv2xcalib_jax.readers.records import FrameRecord, data_error, make_record
+from mamv2xcalib_jax.readers.records import CalibrationSource, FrameRecord, data_error, make_record
 
 CLOUD_SUFFIXES = (".pcd", ".bin")
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png")
@@ -66,24 +76,44 @@ def _read_json_calibration(path: pathlib.Path, frame: str):
     T = to_homogeneous(as_matrix(get_key(tree, ["lidar_to_camera"], path, frame), [(4, 4), (3, 4)],
                                  "lidar_to_camera", path, frame))
     dist = tree.get("distortion")
-    return K, check_rotation(T, "lidar_to_camera", path, frame), None if dist is None else np.asarray(dist, np.float64)
+    return (K, check_rotation(T, "lidar_to_camera", path, frame),
+            None if dist is None else np.asarray(dist, np.float64), "ours_json")
 
 
 def _read_calibration(cloud: pathlib.Path, frame: str):
+    """(K, lidar_to_camera, distortion, CalibrationSource, the camera's folder) of one cloud."""
     directory, stem = cloud.parent, cloud.stem
     own = _first_existing(_candidates(directory, stem, (".txt", ".json"), _CALIB_SIBLINGS))
     shared = _first_existing([directory / "calib.txt", directory / "calib.json"])
     path = own or shared
     if path is not None:
-        return _read_json_calibration(path, frame) if path.suffix == ".json" else read_text_calibration(path, frame)
+        reader = _read_json_calibration if path.suffix == ".json" else read_text_calibration
+        K, T, dist, kind = reader(path, frame)
+        camera_folder = directory if path.parent == directory else directory.parent
+        return K, T, dist, CalibrationSource(path, kind), camera_folder
     intrinsic = sorted(directory.glob("*intrinsic*.json"))
     extrinsic = sorted(directory.glob("*extrinsic*.json"))
     if len(intrinsic) == 1 and len(extrinsic) == 1:
         K, dist = read_opencalib_intrinsic_json(intrinsic[0], frame)
-        return K, read_opencalib_extrinsic_json(extrinsic[0], frame), dist
+        T = read_opencalib_extrinsic_json(extrinsic[0], frame)
+        return K, T, dist, CalibrationSource(extrinsic[0], "opencalib_json"), directory
     raise data_error(
         f"no calibration found: expected {stem}.txt/.json, calib.txt/.json, or one *intrinsic*.json and one "
         f"*extrinsic*.json in {directory} (found {len(intrinsic)} and {len(extrinsic)})", cloud, frame)
+
+
+def _split_cameras_by_intrinsics(records: list[FrameRecord]) -> list[FrameRecord]:
+    """Renames the frames of a camera folder whose (K, distortion) differ to "<folder>#<n>"."""
+    def key(record):
+        return record.intrinsics.tobytes(), None if record.distortion is None else record.distortion.tobytes()
+
+    distinct: dict[str, list] = {}
+    for record in records:
+        if key(record) not in distinct.setdefault(record.camera_name, []):
+            distinct[record.camera_name].append(key(record))
+    return [record if len(distinct[record.camera_name]) == 1 else dataclasses.replace(
+        record, camera_name=f"{record.camera_name}#{distinct[record.camera_name].index(key(record)) + 1}")
+        for record in records]
 
 
 def _timestamp(stem: str) -> float:
@@ -120,7 +150,7 @@ def read_frame_folder(root: str | pathlib.Path, split: str | None = None) -> lis
         image = _first_existing(_candidates(cloud.parent, cloud.stem, IMAGE_SUFFIXES, _IMAGE_SIBLINGS))
         if image is None:
             raise data_error(f"no image {cloud.stem}{'/'.join(IMAGE_SUFFIXES)} next to the point cloud", cloud, frame)
-        K, T, dist = _read_calibration(cloud, frame)
+        K, T, dist, source, camera_folder = _read_calibration(cloud, frame)
         sequence_dir = image.parent if image.parent == cloud.parent else cloud.parent.parent
         records.append(make_record(
             frame_id=frame,
@@ -132,5 +162,7 @@ def read_frame_folder(root: str | pathlib.Path, split: str | None = None) -> lis
             lidar_to_camera=T,
             image_size=read_image_size(image, frame),
             distortion=dist,
+            camera_name=camera_folder.relative_to(root).as_posix(),
+            calibration_source=source,
         ))
-    return records
+    return _split_cameras_by_intrinsics(records)

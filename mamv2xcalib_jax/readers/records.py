@@ -28,6 +28,37 @@ def data_error(message: str, path: pathlib.Path | str | None = None, frame: str 
     return DataError(message + (f" ({', '.join(where)})" if where else ""))
 
 
+CALIBRATION_FORMATS = {
+    "opencalib_txt": "OpenCalib calib.txt: K:, D:, T: (LiDAR -> camera) lines",
+    "kitti": "KITTI calib text: P2, R0_rect, Tr_velo_to_cam",
+    "opencalib_json": "OpenCalib '<lidar>-to-<camera>-extrinsic.json' (param.sensor_calib.data) + intrinsic JSON",
+    "ours_json": "JSON {K, lidar_to_camera, distortion}",
+    "v2x_seq": "V2X-Seq / DAIR-V2X virtuallidar_to_camera JSON (the camera's link of the transform chain)",
+    "tumtraf": "TUMTraf-V2X OpenLABEL label file: coordinate_systems.<camera>.pose_wrt_parent",
+    "tumtraf_devkit": "TUMTraf dev-kit <camera>.json: projection_from_s110_lidar_ouster_south",
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class CalibrationSource:
+    """Where a record's extrinsic was read from: the file whose numbers give the camera's pose.
+
+    Attributes:
+      path: the file (for a pair of files or a chain of transforms, the one holding the camera's
+        extrinsic: the OpenCalib *-extrinsic.json, the V2X-Seq virtuallidar_to_camera JSON, the
+        TUMTraf label or dev-kit file).
+      format: a key of CALIBRATION_FORMATS.
+    """
+
+    path: pathlib.Path
+    format: str
+
+    def __post_init__(self):
+        if self.format not in CALIBRATION_FORMATS:
+            raise ValueError(f"unknown calibration format {self.format!r}, expected one of {sorted(CALIBRATION_FORMATS)}")
+        object.__setattr__(self, "path", pathlib.Path(self.path))
+
+
 @dataclasses.dataclass(frozen=True)
 class FrameRecord:
     """One camera image paired with one LiDAR cloud and the true LiDAR -> camera extrinsic.
@@ -42,8 +73,9 @@ class FrameRecord:
       lidar_to_camera: [4, 4] float64, true extrinsic: points of pointcloud_path -> camera frame.
       image_size: (height, width) of the stored image.
       distortion: OpenCV distortion coefficients [k] float64, if any.
-      camera_name: name of the camera.
+      camera_name: name of the camera; frames of one camera share one calibration (see the readers).
       lidar_to_camera_distance: norm of the translation of lidar_to_camera, metres.
+      calibration_source: the file and format the extrinsic came from, None if unknown.
     """
 
     frame_id: str
@@ -57,6 +89,7 @@ class FrameRecord:
     distortion: np.ndarray | None = None
     camera_name: str = "camera"
     lidar_to_camera_distance: float = 0.0
+    calibration_source: CalibrationSource | None = None
 
 
 def make_record(
@@ -71,6 +104,7 @@ def make_record(
     image_size: tuple[int, int],
     distortion: np.ndarray | None = None,
     camera_name: str = "camera",
+    calibration_source: CalibrationSource | None = None,
 ) -> FrameRecord:
     """Builds a FrameRecord with checked shapes, float64 arrays and the distance filled in.
 
@@ -99,4 +133,5 @@ def make_record(
         distortion=D,
         camera_name=str(camera_name),
         lidar_to_camera_distance=float(np.linalg.norm(T[:3, 3])),
+        calibration_source=calibration_source,
     )

@@ -20,7 +20,8 @@ or, where the label file lacks them, from a dev-kit calibration file <calibratio
 The images are 1920x1200: K and the 1200 rows are kept as stored (no crop to 1080). The stored image
 size is read from each image header and must match the calibration's.
 One FrameRecord per (frame, camera): frame_id "<split>/<label file stem>/<camera>", sequence_id
-"<split>/<camera>" (recordings are told apart by time gaps, see consecutive_sequences).
+"<split>/<camera>" (recordings are told apart by time gaps, see consecutive_sequences), camera_name
+the camera; calibration_source the label file (format "tumtraf") or the dev-kit file ("tumtraf_devkit").
 The release keeps vehicle points at 2 m < range < 120 m: apply filter_range(points, *TUMTRAF_RANGE).
 """
 
@@ -41,7 +42,7 @@ from mamv2xcalib_jax.readers.calibration import (
     to_homogeneous,
 )
 from mamv2xcalib_jax.readers.images import read_image_size
-from mamv2xcalib_jax.readers.records import FrameRecord, data_error, make_record
+from mamv2xcalib_jax.readers.records import CalibrationSource, FrameRecord, data_error, make_record
 
 SPLITS = ("train", "val", "test")
 CAMERAS = ("s110_camera_basler_south1_8mm", "s110_camera_basler_south2_8mm", "s110_camera_basler_north_8mm")
@@ -165,6 +166,7 @@ def read_tumtraf(
                 for camera in cameras:
                     frame = f"{base_id}/{camera}"
                     calibration = _camera_from_label(doc, camera, label, frame)
+                    source = CalibrationSource(label, "tumtraf")
                     if calibration is None:
                         devkit = calib_dir / f"{camera}.json"
                         if not devkit.is_file():
@@ -173,6 +175,7 @@ def read_tumtraf(
                         if camera not in devkit_cache:
                             devkit_cache[camera] = _camera_from_devkit(devkit, frame)
                         calibration = devkit_cache[camera]
+                        source = CalibrationSource(devkit, "tumtraf_devkit")
                     K, distortion, size, roadside_to_camera = calibration
                     image = root / split_name / "images" / camera / _file_for(image_names, camera, "image_file_names", label, frame)
                     stored = read_image_size(image, frame)
@@ -189,5 +192,6 @@ def read_tumtraf(
                         image_size=size,
                         distortion=distortion,
                         camera_name=camera,
+                        calibration_source=source,
                     ))
     return records

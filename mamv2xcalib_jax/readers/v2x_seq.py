@@ -13,6 +13,8 @@ calib/<kind>/<frame>.json in the side folder when data_info does not list them. 
 read from the image header and must match camera_intrinsic's height/width when those are given.
 Timestamps are microseconds (string or int) on disk and seconds in the record; the record uses the
 vehicle pointcloud_timestamp. sequence_id is the vehicle frame's sequence_id (V2X-Seq) or batch_id (DAIR-V2X-C).
+camera_name is the infrastructure frame's camera_name, else "infrastructure_camera"; the record's
+calibration_source is the virtuallidar_to_camera JSON (format "v2x_seq"), the camera's own link.
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ import numpy as np
 
 from mamv2xcalib_jax.readers.calibration import invert_rigid, load_json, read_dair_intrinsic, read_dair_rigid
 from mamv2xcalib_jax.readers.images import read_image_size
-from mamv2xcalib_jax.readers.records import FrameRecord, data_error, make_record
+from mamv2xcalib_jax.readers.records import CalibrationSource, FrameRecord, data_error, make_record
 
 SPLITS = ("train", "val", "test")
 INFRA, VEHICLE, COOP = "infrastructure-side", "vehicle-side", "cooperative"
@@ -150,9 +152,10 @@ def read_v2x_seq(
             delta = (float(offset["delta_x"]), float(offset["delta_y"]))
         except (KeyError, TypeError, ValueError):
             raise data_error(f"system_error_offset {offset!r} needs numeric delta_x and delta_y", coop_info, vehicle_frame) from None
+        camera_file = _calib(root, infra_side, infra, "calib_virtuallidar_to_camera_path", "virtuallidar_to_camera", infra_frame)
         lidar_to_camera = compose_vehicle_lidar_to_camera(
             read_dair_rigid(_calib(root, infra_side, infra, "calib_virtuallidar_to_world_path", "virtuallidar_to_world", infra_frame), vehicle_frame),
-            read_dair_rigid(_calib(root, infra_side, infra, "calib_virtuallidar_to_camera_path", "virtuallidar_to_camera", infra_frame), vehicle_frame),
+            read_dair_rigid(camera_file, vehicle_frame),
             read_dair_rigid(_calib(root, vehicle_side, vehicle, "calib_lidar_to_novatel_path", "lidar_to_novatel", vehicle_frame), vehicle_frame, wrapper="transform"),
             read_dair_rigid(_calib(root, vehicle_side, vehicle, "calib_novatel_to_world_path", "novatel_to_world", vehicle_frame), vehicle_frame),
             delta,
@@ -181,5 +184,6 @@ def read_v2x_seq(
             image_size=stored_size,
             distortion=distortion,
             camera_name=str(infra.get("camera_name", "infrastructure_camera")),
+            calibration_source=CalibrationSource(camera_file, "v2x_seq"),
         ))
     return records
