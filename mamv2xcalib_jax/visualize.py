@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import pathlib
+
 import cv2
 import numpy as np
 
@@ -55,3 +57,16 @@ def resize_for_display(image: np.ndarray, K: np.ndarray, width: int) -> tuple[np
     K[0] *= width / image.shape[1]
     K[1] *= height / image.shape[0]
     return resized, K
+
+
+def save_image(path, image: np.ndarray, jpeg_quality: int = 90):
+    """Writes a uint8 [H, W, 3] RGB image (format by suffix), creating its folder. Returns the path.
+
+    Raises: OSError if OpenCV cannot write it (unknown suffix, unwritable folder).
+    """
+    path = pathlib.Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if not cv2.imwrite(str(path), cv2.cvtColor(np.ascontiguousarray(image), cv2.COLOR_RGB2BGR),
+                       [cv2.IMWRITE_JPEG_QUALITY, jpeg_quality]):
+        raise OSError(f"could not write the image {path}")
+    return path

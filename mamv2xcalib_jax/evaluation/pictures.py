@@ -5,12 +5,11 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Sequence
 
-import cv2
 import numpy as np
 
 from mamv2xcalib_jax.inference import CascadeResult
 from mamv2xcalib_jax.readers import read_image, read_point_cloud
-from mamv2xcalib_jax.visualize import label, lidar_to_camera_points, overlay_points, resize_for_display
+from mamv2xcalib_jax.visualize import label, lidar_to_camera_points, overlay_points, resize_for_display, save_image
 
 
 def draw_reprojections(loader, result: CascadeResult, stages: Sequence, out_dir: Path, count: int,
@@ -41,7 +40,5 @@ def draw_reprojections(loader, result: CascadeResult, stages: Sequence, out_dir:
                   f"after: {final_errors[index]:.2f} deg"),
         ]
         path = out_dir / f"{index:02d}_{record.frame_id.replace('/', '_')}.jpg"
-        cv2.imwrite(str(path), cv2.cvtColor(np.concatenate(views, axis=0), cv2.COLOR_RGB2BGR),
-                    [cv2.IMWRITE_JPEG_QUALITY, 90])
-        paths.append(path)
+        paths.append(save_image(path, np.concatenate(views, axis=0)))
     return paths

@@ -17,7 +17,7 @@ import numpy as np
 
 from mamv2xcalib_jax.geometry import scale_intrinsics
 from mamv2xcalib_jax.pipeline.config import DataConfig
-from mamv2xcalib_jax.readers.images import read_image
+from mamv2xcalib_jax.readers.images import read_image, undistort_image
 from mamv2xcalib_jax.readers.pointcloud import filter_range, read_point_cloud_with_count
 from mamv2xcalib_jax.readers.records import DataError, FrameRecord, data_error
 
@@ -111,8 +111,7 @@ def _prepare_image(record: FrameRecord, config: DataConfig) -> np.ndarray:
             record.image_path,
             record.frame_id,
         )
-    if record.distortion is not None and np.any(record.distortion != 0):
-        image = cv2.undistort(image, record.intrinsics, record.distortion)
+    image = undistort_image(image, record.intrinsics, record.distortion)
     image = cv2.resize(image, (config.width, config.height), interpolation=cv2.INTER_AREA)
     return ((image.astype(np.float32) / 255.0 - IMAGENET_MEAN) / IMAGENET_STD).astype(np.float32)
 
@@ -120,7 +119,7 @@ def _prepare_image(record: FrameRecord, config: DataConfig) -> np.ndarray:
 def prepare_frame(record: FrameRecord, config: DataConfig) -> PreparedFrame:
     """Reads one frame and turns it into fixed-shape network inputs.
 
-    Image: decoded as RGB; undistorted with cv2.undistort (keeping K) if record.distortion has a
+    Image: decoded as RGB; undistorted (readers.images.undistort_image, keeping K) if record.distortion has a
     non-zero coefficient; resized once to (config.height, config.width) with cv2.INTER_AREA;
     ImageNet mean/std normalised.
     Points: carried into the TRUE camera frame with record.lidar_to_camera; kept if within

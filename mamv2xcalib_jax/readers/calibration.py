@@ -103,9 +103,22 @@ def parse_key_value_text(path: pathlib.Path, frame: str | None = None) -> dict[s
     return entries
 
 
-def kitti_camera_offset(P2: np.ndarray) -> np.ndarray:
-    """[4, 4] translation from rectified camera 0 to camera 2, [I | K^-1 P2[:, 3]], for a [3, 4] P2 = K [I | b]."""
-    return rigid_transform(np.eye(3), np.linalg.solve(P2[:, :3], P2[:, 3]))
+def is_kitti_text(entries: Mapping[str, np.ndarray]) -> bool:
+    """Whether parsed 'KEY: values' entries are a KITTI calib file (P2 or Tr_velo_to_cam present)."""
+    return "P2" in entries or "Tr_velo_to_cam" in entries
+
+
+def kitti_rectification(entries: Mapping[str, np.ndarray], path, frame=None) -> np.ndarray:
+    """[4, 4] from KITTI's camera 0 to the rectified camera 2: [I | K^-1 P2[:, 3]] R0_rect, with P2 = K [I | b].
+
+    lidar_to_camera = kitti_rectification(entries) Tr_velo_to_cam. Args: entries of parse_key_value_text.
+    """
+    for key in ("P2", "R0_rect", "Tr_velo_to_cam"):
+        if key not in entries:
+            raise data_error(f"missing calibration key {key!r} (KITTI calib)", path, frame)
+    P2 = as_matrix(entries["P2"], [(3, 4)], "P2", path, frame)
+    offset = rigid_transform(np.eye(3), np.linalg.solve(P2[:, :3], P2[:, 3]))
+    return offset @ rigid_transform(as_matrix(entries["R0_rect"], [(3, 3)], "R0_rect", path, frame), np.zeros(3))
 
 
 def read_text_calibration(path: pathlib.Path, frame: str | None = None):
@@ -114,22 +127,18 @@ def read_text_calibration(path: pathlib.Path, frame: str | None = None):
     Returns:
       (K [3, 3], lidar_to_camera [4, 4], distortion [k] or None, format), the arrays float64, format
       "kitti" or "opencalib_txt". For KITTI the camera is camera 2 (rectified):
-      lidar_to_camera = kitti_camera_offset(P2) R0_rect Tr_velo_to_cam.
+      lidar_to_camera = kitti_rectification(entries) Tr_velo_to_cam.
 
     Raises:
       DataError: naming the missing key, the file and the frame.
     """
     entries = parse_key_value_text(path, frame)
     distortion = entries.get("D")
-    if "P2" in entries or "Tr_velo_to_cam" in entries:
-        for key in ("P2", "R0_rect", "Tr_velo_to_cam"):
-            if key not in entries:
-                raise data_error(f"missing calibration key {key!r} (KITTI calib)", path, frame)
-        P2 = as_matrix(entries["P2"], [(3, 4)], "P2", path, frame)
-        K = P2[:, :3]
-        rect = rigid_transform(as_matrix(entries["R0_rect"], [(3, 3)], "R0_rect", path, frame), np.zeros(3))
+    if is_kitti_text(entries):
+        rectification = kitti_rectification(entries, path, frame)
+        K = as_matrix(entries["P2"], [(3, 4)], "P2", path, frame)[:, :3]
         velo = to_homogeneous(as_matrix(entries["Tr_velo_to_cam"], [(3, 4)], "Tr_velo_to_cam", path, frame))
-        return K, kitti_camera_offset(P2) @ rect @ velo, distortion, "kitti"
+        return K, rectification @ velo, distortion, "kitti"
     for key in ("K", "T"):
         if key not in entries:
             raise data_error(f"missing calibration key {key!r} (expected K:, T: and optional D: lines)", path, frame)

@@ -1,4 +1,4 @@
-"""Camera image I/O: RGB decoding with truncation checks, and the stored size from the file header."""
+"""Camera image I/O: RGB decoding with truncation checks, the stored size from the file header, undistortion."""
 
 from __future__ import annotations
 
@@ -49,6 +49,17 @@ def read_image(path: str | pathlib.Path, frame: str | None = None) -> np.ndarray
     if bgr is None:
         raise data_error("cannot decode image (corrupt or unsupported format)", path, frame)
     return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+
+
+def undistort_image(image: np.ndarray, K: np.ndarray, distortion: np.ndarray | None) -> np.ndarray:
+    """The image undistorted with OpenCV keeping K (so K then projects pinhole into it), or the image
+    itself when there is no non-zero distortion coefficient.
+
+    Args: image: [H, W, C]; K: [3, 3]; distortion: OpenCV coefficients [k] or None. Returns: [H, W, C].
+    """
+    if distortion is None or not np.any(np.asarray(distortion) != 0):
+        return image
+    return cv2.undistort(image, np.asarray(K, np.float64), np.asarray(distortion, np.float64))
 
 
 def _jpeg_size(f, path: pathlib.Path, frame: str | None) -> tuple[int, int]:
