@@ -50,6 +50,9 @@ class ModelConfig:
         ``encoder_widths[0]`` channels.
       feature_dim: FPN output channels of the RGB and depth encoders (D of the correlation).
       hidden_dim, context_dim: GRU hidden and context channels (the context encoder outputs their sum).
+      rgb_encoder_input_norm: (mean, std) the RGB and context encoders apply to the image first,
+        ``(x - mean) / std``; None (ours) passes the prepared image unchanged. The release applies
+        (0.45, 0.225) on top of its ImageNet normalisation.
     Correlation:
       cost_volume: "4d" (RAFT's all-pairs pyramid, looked up each iteration) or "lccnet3d" (one
         (2r+1)^2-channel local matching volume around the initial projection, computed once).
@@ -89,6 +92,7 @@ class ModelConfig:
     feature_dim: int = 256
     hidden_dim: int = 128
     context_dim: int = 128
+    rgb_encoder_input_norm: tuple[float, float] | None = None
 
     cost_volume: Literal["4d", "lccnet3d"] = "4d"
     correlation: Literal["materialised", "on_demand"] = "materialised"
@@ -128,6 +132,10 @@ class ModelConfig:
             raise ValueError(f"ModelConfig.encoder_widths needs 4 values (layer1..4), got {self.encoder_widths}")
         if len(self.motion_dims) != 5 or self.motion_dims[4] <= 2:
             raise ValueError(f"ModelConfig.motion_dims needs 5 values, the last > 2, got {self.motion_dims}")
+        if self.rgb_encoder_input_norm is not None and (
+                len(self.rgb_encoder_input_norm) != 2 or self.rgb_encoder_input_norm[1] <= 0):
+            raise ValueError(
+                f"ModelConfig.rgb_encoder_input_norm must be (mean, std > 0) or None, got {self.rgb_encoder_input_norm}")
         if min(self.iters_stage1, self.iters_stage2, self.frames) < 1:
             raise ValueError("ModelConfig iters_stage1, iters_stage2 and frames must be >= 1")
         if self.temporal == "timesformer" and self.embed_dim % self.attention_heads:
@@ -199,11 +207,19 @@ def cpu() -> ModelConfig:
     )
 
 
-PRESETS = {"paper": paper, "cpu": cpu}
+def release() -> ModelConfig:
+    """The public release's network exactly, to run its checkpoints: the paper's sizes with the
+    release's PyTorch-default head init, zero dt bias, and its second image normalisation
+    (x - 0.45) / 0.225 at the RGB and context encoders' input."""
+    return dataclasses.replace(paper(), identity_head_init=False, dt_bias_init="zero",
+                               rgb_encoder_input_norm=(0.45, 0.225))
+
+
+PRESETS = {"paper": paper, "cpu": cpu, "release": release}
 
 
 def model_preset(name: str) -> ModelConfig:
-    """The named preset ("paper" or "cpu")."""
+    """The named preset ("paper", "cpu" or "release")."""
     if name not in PRESETS:
         raise KeyError(f"unknown model preset {name!r}; choose from {', '.join(PRESETS)}")
     return PRESETS[name]()

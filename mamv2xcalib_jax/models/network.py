@@ -65,6 +65,9 @@ class _FlowNetwork(nn.Module):
     def flows(self, image: jax.Array, depth: jax.Array, bn_train: bool) -> jax.Array:
         """image [N, H, W, 3], depth [N, H, W, 1] -> cumulative flows [iters, N, H/8, W/8, 2]."""
         c = self.config
+        if c.rgb_encoder_input_norm is not None:
+            mean, std = c.rgb_encoder_input_norm
+            image = (image - mean) / std
         fmap1 = self.rgb_encoder(image, bn_train)  # [N, h, w, D]
         fmap2 = self.depth_encoder(depth, bn_train)  # [N, h, w, D]
         context = self.context_encoder(image, bn_train)  # [N, h, w, hidden + context]

@@ -78,7 +78,7 @@ class TemporalEncoder(nn.Module):
             raise ValueError(f"unknown temporal encoder {self.kind!r}")
         blocks = nn.scan(
             block,
-            variable_axes={"params": 0},
+            variable_axes={"params": 0, "intermediates": 0},
             split_rngs={"params": True, "dropout": True},
             in_axes=0,
             length=self.depth,

@@ -90,6 +90,7 @@ class UpdateCell(nn.Module):
             corr = correlation.on_demand_lookup(*corr_source, coords1, self.corr_levels, self.corr_radius)
         else:
             corr = corr_source
+        self.sow("intermediates", "corr", corr)  # [B, h, w, C], kept only when "intermediates" is mutable
         flow = coords1 - coords0
         motion = MotionEncoder(self.motion_dims, name="motion_encoder")(flow, corr)
         net = SepConvGRU(self.hidden_dim, name="gru")(net, jnp.concatenate([context, motion], axis=-1))
@@ -120,6 +121,7 @@ def update_loop(
     scanned = nn.scan(
         UpdateCell,
         variable_broadcast="params",
+        variable_axes={"intermediates": 0},
         split_rngs={"params": False},
         in_axes=(nn.broadcast, nn.broadcast, nn.broadcast),
         length=iters,
