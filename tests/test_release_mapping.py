@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mamv2xcalib_jax.models.config import release
+from mamv2xcalib_jax.models.config import MambaConfig, release
 from mamv2xcalib_jax.models.network import build_model
 from mamv2xcalib_jax.release import ReleaseMappingError, load_release_checkpoint
 from mamv2xcalib_jax.release.loading import variable_shapes
@@ -24,7 +24,7 @@ SMALL = dataclasses.replace(
     release(), height=32, width=64, iters_stage1=2, iters_stage2=2, frames=2, encoder_widths=(8, 8, 12, 16),
     feature_dim=8, hidden_dim=8, context_dim=8, corr_levels=2, corr_radius=2, motion_dims=(8, 8, 8, 8, 8),
     flow_head_dim=8, stage1_head_dims=(8, 8), temporal_head_dims=(16, 8, 8), patch_size=4, embed_dim=16,
-    depth=3, d_state=4, dt_rank=2)
+    mamba=MambaConfig(depth=3, d_state=4, dt_rank=2, dt_bias_init="zero"))
 UNUSED = {"fnet1.encoder.fc.weight": (5, 16), "cnet.encoder.fc.bias": (5,), "conv_out.weight": (4, 8, 3, 3),
           "update_block.mask.0.weight": (4, 8, 3, 3), "update_block.mask.2.bias": (9,),
           "fnet1.encoder.bn1.num_batches_tracked": ()}
@@ -83,12 +83,12 @@ def _leaves(tree):
 
 def test_mamba_layers_stack_in_order_and_directions_stay_apart():
     state_dict = _state_dict(2)
-    for layer in range(SMALL.depth):
+    for layer in range(SMALL.mamba.depth):
         state_dict[f"vmamba.layers.{layer}.mixer.D"][:] = layer
         state_dict[f"vmamba.layers.{layer}.mixer.D_b"][:] = -layer
     mixer = state_dict_to_variables(state_dict, _shapes(2))["params"]["temporal_encoder"]["blocks"]["mixer"]
-    np.testing.assert_array_equal(mixer["forward"]["D"][:, 0], np.arange(SMALL.depth))
-    np.testing.assert_array_equal(mixer["backward"]["D"][:, 0], -np.arange(SMALL.depth))
+    np.testing.assert_array_equal(mixer["forward"]["D"][:, 0], np.arange(SMALL.mamba.depth))
+    np.testing.assert_array_equal(mixer["backward"]["D"][:, 0], -np.arange(SMALL.mamba.depth))
     torch_conv = state_dict["vmamba.layers.1.mixer.conv1d_b.weight"]  # [C, 1, k]
     np.testing.assert_array_equal(mixer["backward"]["conv1d_weight"][1], torch_conv[:, 0, :].T)
 

@@ -211,7 +211,7 @@ def release() -> ModelConfig:
     """The public release's network exactly, to run its checkpoints: the paper's sizes with the
     release's PyTorch-default head init, zero dt bias, and its second image normalisation
     (x - 0.45) / 0.225 at the RGB and context encoders' input."""
-    return dataclasses.replace(paper(), identity_head_init=False, dt_bias_init="zero",
+    return dataclasses.replace(paper(), identity_head_init=False, mamba=MambaConfig(dt_bias_init="zero"),
                                rgb_encoder_input_norm=(0.45, 0.225))
 
 
