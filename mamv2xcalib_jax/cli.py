@@ -12,7 +12,8 @@ import importlib
 import sys
 
 SUBCOMMANDS: dict[str, str] = {
-    name: f"mamv2xcalib_jax.commands.{name}" for name in ("generate", "train", "eval", "calibrate", "info", "figure")
+    name: f"mamv2xcalib_jax.commands.{name.replace('-', '_')}"
+    for name in ("generate", "train", "eval", "calibrate", "import-release", "info", "figure")
 }
 
 

@@ -1,7 +1,8 @@
 """Training configuration and the experiment presets that tie model, data and training together.
 
 ``experiment_preset("cpu", stage=1)`` is what ``make train-stage1`` runs; ``"paper"`` holds the
-paper's schedule. Any field can be overridden: ``--set train.learning_rate=3e-4 model.iters_stage1=6``.
+paper's schedule; ``"release"`` is ``"paper"`` in the release-exact mode (its network switches and
+its input preparation), the one to run or fine-tune the release's checkpoints with. Any field can be overridden: ``--set train.learning_rate=3e-4 model.iters_stage1=6``.
 The data pipeline's input size and frame count follow the model (``resolve``), so they are set once.
 """
 
@@ -94,7 +95,7 @@ class ExperimentConfig:
 
 
 def _train_preset(name: str, stage: int) -> TrainConfig:
-    if name == "paper":
+    if name in ("paper", "release"):
         if stage == 1:
             return TrainConfig(stage=1, epochs=80)
         return TrainConfig(stage=2, epochs=60, schedule="halving", halving_epochs=(10, 20), unfreeze_epoch=30)
@@ -110,14 +111,15 @@ def _train_preset(name: str, stage: int) -> TrainConfig:
         return TrainConfig(stage=2, learning_rate=3e-4, schedule="cosine", warmup_steps=100, max_steps=3000,
                            unfreeze_epoch=18, unfreeze_learning_rate=5e-5, time_budget_minutes=20.0,
                            checkpoint_every=500, eval_every=1000, log_every=20)
-    raise KeyError(f"unknown preset {name!r}; choose from paper, cpu")
+    raise KeyError(f"unknown preset {name!r}; choose from {', '.join(PRESET_NAMES)}")
 
 
-PRESET_NAMES = ("cpu", "paper")
+PRESET_NAMES = ("cpu", "paper", "release")
 
 
 # Samples per batch by (preset, stage): the paper's 40 frames, and 6 sequences of 5 in stage 2.
-_BATCH_SIZES = {("paper", 1): 40, ("paper", 2): 6, ("cpu", 1): 8, ("cpu", 2): 4}
+_BATCH_SIZES = {("paper", 1): 40, ("paper", 2): 6, ("release", 1): 40, ("release", 2): 6, ("cpu", 1): 8,
+                ("cpu", 2): 4}
 
 
 def experiment_preset(name: str, stage: int = 1, overrides: tuple[str, ...] | list[str] = ()) -> ExperimentConfig:

@@ -34,6 +34,7 @@ from mamv2xcalib_jax.experiment import ExperimentConfig
 from mamv2xcalib_jax.geometry import matrix_to_quaternion, mean_quaternion, perturbed_depth, quaternion_to_matrix
 from mamv2xcalib_jax.metrics import rotation_errors
 from mamv2xcalib_jax.models.network import build_model
+from mamv2xcalib_jax.release.inputs import release_network_depth
 
 Batch = dict[str, jax.Array]
 
@@ -42,12 +43,18 @@ def network_inputs(batch: Batch, rotation: jax.Array, config: ExperimentConfig) 
     """(image, depth) for the network, the depth projected with ``rotation`` applied to the points.
 
     Args: batch: a pipeline batch ("image" [B,(T,)H,W,3], "points" [B,(T,)P,3], "point_mask",
-      "intrinsics"); rotation: [B, 3, 3], the rotation of the camera-frame points (the
+      "intrinsics", "image_size"); rotation: [B, 3, 3], the rotation of the camera-frame points (the
       perturbation, or what is left of it after a cascade stage).
-    Returns: image [B,(T,)H,W,3], depth [B,(T,)H,W,1].
+    Returns: image [B,(T,)H,W,3], depth [B,(T,)H,W,1]: ours (``perturbed_depth``) or, with
+      ``data.preparation="release"``, the release's (``release.inputs.release_network_depth``).
     """
-    depth = perturbed_depth(batch["points"], batch["point_mask"], rotation, batch["intrinsics"],
-                            config.data.height, config.data.width, config.data.max_depth)
+    data = config.data
+    rasterise = None
+    if data.preparation == "release":
+        rasterise = lambda p, K, valid, size: release_network_depth(  # noqa: E731
+            p, K, size, data.height, data.width, tuple(data.release_canvas), data.max_depth, valid)
+    depth = perturbed_depth(batch["points"], batch["point_mask"], rotation, batch["intrinsics"], data.height,
+                            data.width, data.max_depth, rasterise, batch.get("image_size"))
     return batch["image"], depth
 
 
@@ -179,11 +186,15 @@ def find_stage_runs(run_dir: Path, stage: int) -> list[Path]:
 def restore_stage(path: Path, eval_config: ExperimentConfig, which: str = "best",
                   fusion: str | None = None) -> CascadeStage:
     """A cascade stage from a run folder: the network of its own config, its best (or last)
-    checkpoint, and the evaluation's data settings at that network's input size. ``fusion``
-    runs a stage-1 model on sequences (see ``CascadeStage``)."""
+    checkpoint, and the evaluation's data settings at that network's input size and with its input
+    preparation (``data.preparation``). ``fusion`` runs a stage-1 model on sequences (see
+    ``CascadeStage``)."""
     variables, record, step = restore_variables(path, which)
     trained = from_dict(ExperimentConfig, record["config"])
-    config = dataclasses.replace(eval_config, model=trained.model, train=trained.train).resolve()
+    # The network sees its inputs prepared as it was trained (or imported) with.
+    data = dataclasses.replace(eval_config.data, preparation=trained.data.preparation,
+                               release_canvas=trained.data.release_canvas)
+    config = dataclasses.replace(eval_config, model=trained.model, train=trained.train, data=data).resolve()
     label = f"stage {trained.train.stage} +-{trained.train.max_deg:g}deg (step {step})"
     if fusion is not None:
         label += f", {fusion} of T frames" if fusion == "mean" else ", last frame"

@@ -12,9 +12,8 @@ import numpy as np
 import pytest
 
 from mamv2xcalib_jax.models.config import MambaConfig, release
-from mamv2xcalib_jax.models.network import build_model
+from mamv2xcalib_jax.models.summary import abstract_variables
 from mamv2xcalib_jax.release import ReleaseMappingError, load_release_checkpoint
-from mamv2xcalib_jax.release.loading import variable_shapes
 from mamv2xcalib_jax.release.mapping import release_keys, state_dict_to_variables
 
 FIXTURE = Path(__file__).resolve().parents[1].parent / "shared" / "parity" / "release_a05fd5d"
@@ -32,7 +31,7 @@ UNUSED = {"fnet1.encoder.fc.weight": (5, 16), "cnet.encoder.fc.bias": (5,), "con
 
 @functools.lru_cache(maxsize=None)
 def _shapes(stage: int, config=SMALL):
-    return variable_shapes(build_model(config, stage), config, stage)
+    return abstract_variables(config, stage)
 
 
 def _state_dict(stage: int) -> dict[str, np.ndarray]:

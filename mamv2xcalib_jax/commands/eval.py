@@ -85,6 +85,9 @@ def run(args: argparse.Namespace) -> int:
         config = stages[0].config
         if len({s.config.data.frames for s in stages}) != 1:
             raise ValueError(f"cascade {name} mixes single-frame and sequence models: {[str(p) for p in paths]}")
+        if len({(s.config.data.preparation, s.config.data.release_canvas) for s in stages}) != 1:
+            raise ValueError(f"cascade {name} mixes models of different input preparations: "
+                             f"{[(str(p), s.config.data.preparation) for p, s in zip(paths, stages)]}")
         max_deg = args.max_deg if args.max_deg is not None else config.train.max_deg
         loader, result = evaluate(stages, config, max_deg)
         summaries = {label: summarize(errors) for label, errors in result.errors.items()}
@@ -101,7 +104,9 @@ def run(args: argparse.Namespace) -> int:
                 summaries[baseline.label] = summarize(baseline_result.errors[baseline.label])
         samples_csv = write_sample_errors(out_dir / f"{name.replace(' ', '_')}_samples.csv", result, loader)
         report[name] = {"models": [str(p) for p in paths], "max_deg": max_deg, "split": args.split,
-                        "summaries": summaries, "samples_csv": str(samples_csv)}
+                        "preparation": config.data.preparation, "summaries": summaries,
+                        "samples_csv": str(samples_csv)}
+        print(f"{name}: input preparation {config.data.preparation!r}")
         if args.near_distance > 0:
             near = sample_distances(result, loader) <= args.near_distance
             print(f"{name}: {int(near.sum())} of {near.size} samples within {args.near_distance:g} m of the camera")
@@ -119,9 +124,11 @@ def run(args: argparse.Namespace) -> int:
     report["peak_memory_gb"] = round(peak_memory_gb(), 2)
     report["devices"] = int(mesh.devices.size)
     (out_dir / "results.json").write_text(json.dumps(report, indent=2))
+    preparations = ", ".join(f"{name}: {report[name]['preparation']}" for name in cascades)
     (out_dir / "results.md").write_text(
         f"# Evaluation on {root} ({args.split})\n\nErrors in degrees; std is the sample std (ddof=1); "
-        "roll/pitch/yaw of the residual rotation in the R = Rx.Ry.Rz convention.\n\n" + table + "\n")
+        "roll/pitch/yaw of the residual rotation in the R = Rx.Ry.Rz convention. Input preparation "
+        f"(data.preparation): {preparations}.\n\n" + table + "\n")
     print(f"wrote {out_dir / 'results.json'} and {out_dir / 'results.md'}; "
           f"{report['seconds']} s, peak memory {report['peak_memory_gb']} GB")
     return 0

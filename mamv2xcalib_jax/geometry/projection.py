@@ -6,6 +6,8 @@ A point projects to continuous pixel coordinates u = fx x / z + cx (column), v =
 
 from __future__ import annotations
 
+from typing import Callable
+
 import jax
 import jax.numpy as jnp
 
@@ -99,6 +101,8 @@ def perturbed_depth(
     height: int,
     width: int,
     max_depth: float = 80.0,
+    rasterise: Callable[[jax.Array, jax.Array, jax.Array, jax.Array], jax.Array] | None = None,
+    image_size: jax.Array | None = None,
 ) -> jax.Array:
     """Depth maps of camera-frame points rotated by one rotation per sample (z-buffered, on device).
 
@@ -109,11 +113,19 @@ def perturbed_depth(
       points: [B, P, 3] or [B, T, P, 3] true camera frame; point_mask: [B, P] or [B, T, P] bool.
       rotation: [B, 3, 3], shared by the T frames of a sample.
       intrinsics: [B, 3, 3] or [B, T, 3, 3] at (height, width).
-    Returns: [B, H, W, 1] or [B, T, H, W, 1] float32, depth / max_depth clipped to [0, 1], 0 where empty.
+      rasterise: optional ``(points [P, 3], K [3, 3], valid [P], image_size [2]) -> [height, width, 1]``
+        in place of the z-buffered :func:`depth_map` (e.g. the release's depth map); it gets
+        ``image_size`` ([B, 2] or [B, T, 2]) frame by frame.
+    Returns: [B, H, W, 1] or [B, T, H, W, 1] float32, depth / max_depth clipped to [0, 1], 0 where
+      empty (or what ``rasterise`` makes).
     """
     lead = points.shape[:-2]
     R = rotation.reshape(rotation.shape[:1] + (1,) * (len(lead) - 1) + (3, 3))
     rotated = rotate_points(R, points).reshape(-1, *points.shape[-2:])
-    render = jax.vmap(lambda p, K, m: depth_map(p, K, height, width, max_depth, m))
-    depth = render(rotated, intrinsics.reshape(-1, 3, 3), point_mask.reshape(-1, points.shape[-2]))
+    if rasterise is None:
+        rasterise = lambda p, K, m, size: depth_map(p, K, height, width, max_depth, m)  # noqa: E731
+        sizes = jnp.zeros((rotated.shape[0], 2), jnp.int32)
+    else:
+        sizes = image_size.reshape(-1, 2)
+    depth = jax.vmap(rasterise)(rotated, intrinsics.reshape(-1, 3, 3), point_mask.reshape(-1, points.shape[-2]), sizes)
     return depth.reshape(*lead, height, width, 1)

@@ -1,8 +1,9 @@
 """DataConfig: how frames become network samples (input size, point capacity, filters, batching).
 
-Presets: ``paper`` (256x512, the paper's batch of 40) and ``cpu`` (64x128, small batches, cached
-frames). The cpu input size matches ``models.config.model_preset("cpu")``; the trainer keeps the
-two consistent.
+Presets: ``paper`` (256x512, the paper's batch of 40), ``cpu`` (64x128, small batches, cached
+frames) and ``release`` (``paper`` with the release's own input preparation, to run its
+checkpoints). The cpu input size matches ``models.config.model_preset("cpu")``; the trainer keeps
+the two consistent.
 """
 
 from __future__ import annotations
@@ -10,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 
 SEQUENCE_MODES = ("consecutive", "random")
+PREPARATIONS = ("ours", "release")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -40,6 +42,12 @@ class DataConfig:
         perturbations.largest_rotation_deg); the loader warns when it is not.
       skip_bad_files: a missing / truncated / unreadable file becomes a counted skip instead of an
         error (frames with no point in view are always counted skips).
+      preparation: "ours" (RGB, one ImageNet normalisation, INTER_AREA resize, undistortion; a
+        z-buffered depth map rendered at the network size, clipped to [0, 1]) or "release" (the
+        release's inputs exactly, see ``release.inputs``: BGR, padding to ``release_canvas``,
+        bilinear resize; its depth map at the canvas, last point wins, not clipped, resized alike).
+        With "release", keep ``max_points`` above the clouds' size: the release drops no point.
+      release_canvas: (height, width) the release pads images and depth maps to (its img_shape).
     """
 
     height: int = 256
@@ -59,6 +67,8 @@ class DataConfig:
     range_max: float | None = None
     view_margin_deg: float = 40.0
     skip_bad_files: bool = False
+    preparation: str = "ours"
+    release_canvas: tuple[int, int] = (1080, 1920)
 
     def __post_init__(self):
         positive = {
@@ -77,6 +87,10 @@ class DataConfig:
             raise ValueError(f"DataConfig.max_depth must be > 0, got {self.max_depth}")
         if self.sequence_mode not in SEQUENCE_MODES:
             raise ValueError(f"DataConfig.sequence_mode must be one of {SEQUENCE_MODES}, got {self.sequence_mode!r}")
+        if self.preparation not in PREPARATIONS:
+            raise ValueError(f"DataConfig.preparation must be one of {PREPARATIONS}, got {self.preparation!r}")
+        if len(self.release_canvas) != 2 or min(self.release_canvas) < 1:
+            raise ValueError(f"DataConfig.release_canvas must be (height, width) >= 1, got {self.release_canvas}")
         if not 0.0 <= self.view_margin_deg < 90.0:
             raise ValueError(f"DataConfig.view_margin_deg must be in [0, 90), got {self.view_margin_deg}")
         if self.range_min is not None and self.range_max is not None and self.range_min >= self.range_max:
@@ -93,11 +107,17 @@ def cpu() -> DataConfig:
     return DataConfig(height=64, width=128, max_points=4096, batch_size=4, workers=2, cache_frames=True)
 
 
-PRESETS = {"paper": paper, "cpu": cpu}
+def release() -> DataConfig:
+    """The paper's setting with the release's input preparation (to run the release's checkpoints);
+    no point is subsampled away (the release keeps every point)."""
+    return dataclasses.replace(paper(), preparation="release", max_points=262144)
+
+
+PRESETS = {"paper": paper, "cpu": cpu, "release": release}
 
 
 def data_preset(name: str) -> DataConfig:
-    """The named preset ("paper" or "cpu")."""
+    """The named preset ("paper", "cpu" or "release")."""
     if name not in PRESETS:
         raise KeyError(f"unknown data preset {name!r}; choose from {sorted(PRESETS)}")
     return PRESETS[name]()

@@ -8,7 +8,8 @@ stopped.
 
 Batch (T = 1; for T > 1 the per-frame arrays gain a T axis after B):
   "image" [B, H, W, 3] float32 (RGB, ImageNet-normalised), "points" [B, P, 3] float32 (true camera
-  frame), "point_mask" [B, P] bool, "intrinsics" [B, 3, 3] float32 (network resolution),
+  frame), "point_mask" [B, P] bool, "intrinsics" [B, 3, 3] float32 (network resolution; the raw
+  image's with data.preparation="release"), "image_size" [B, 2] int32 (the raw image's height, width),
   "rotation" [B, 3, 3] float32 (R_error, one per sample), "target" [B, 4] float32 (quaternion of
   R_error^T), "sample_mask" [B] float32, "sample_id" [B] int32.
 sample_mask is 0 for the padding of the last val/test batch (sample_id -1) and for samples with a
@@ -297,6 +298,7 @@ class BatchLoader:
         points = np.zeros(lead + (c.max_points, 3), np.float32)
         point_mask = np.zeros(lead + (c.max_points,), bool)
         intrinsics = np.broadcast_to(self._placeholder_K, lead + (3, 3)).copy()
+        image_size = np.broadcast_to(np.array([c.height, c.width], np.int32), lead + (2,)).copy()
         angles = np.zeros((B, 3), np.float32)
         sample_mask = np.zeros(B, np.float32)
         sample_id = np.full(B, -1, np.int32)
@@ -317,6 +319,7 @@ class BatchLoader:
                 points[at] = frame.points
                 point_mask[at] = frame.point_mask
                 intrinsics[at] = frame.intrinsics
+                image_size[at] = frame.image_size
         if masked:
             self.stats.record_masked(masked)
         with on_host():
@@ -326,6 +329,7 @@ class BatchLoader:
             "points": points,
             "point_mask": point_mask,
             "intrinsics": intrinsics,
+            "image_size": image_size,
             "rotation": np.asarray(rotation, np.float32),
             "target": np.asarray(target, np.float32),
             "sample_mask": sample_mask,

@@ -20,6 +20,7 @@ from mamv2xcalib_jax.pipeline.config import DataConfig
 from mamv2xcalib_jax.readers.images import read_image
 from mamv2xcalib_jax.readers.pointcloud import filter_range, read_point_cloud_with_count
 from mamv2xcalib_jax.readers.records import DataError, FrameRecord, data_error
+from mamv2xcalib_jax.release.inputs import release_image
 
 IMAGENET_MEAN = np.array([0.485, 0.456, 0.406], np.float32)
 IMAGENET_STD = np.array([0.229, 0.224, 0.225], np.float32)
@@ -46,10 +47,14 @@ class PreparedFrame:
 
     Attributes:
       frame_id: the record's frame id.
-      image: [H, W, 3] float32, RGB, ImageNet mean/std normalised.
+      image: [H, W, 3] float32, RGB, ImageNet mean/std normalised (with
+        ``preparation="release"``: the release's BGR image, see ``release.inputs``).
       points: [P, 3] float32, TRUE camera frame; rows past num_points are 0.
       point_mask: [P] bool, True for real points.
-      intrinsics: [3, 3] float32, K scaled to (H, W).
+      intrinsics: [3, 3] float32, K at the resolution the depth map is rasterised at: scaled to
+        (H, W), or the raw image's K with ``preparation="release"`` (the release rasterises at the
+        raw size, padded to its canvas, and resizes the map).
+      image_size: [2] int32, (height, width) of the raw image.
       num_points: real points kept (<= P).
       points_in_view: points inside the true (unwidened) view, before subsampling.
       dropped_nan_rows: non-finite rows the reader dropped.
@@ -61,6 +66,7 @@ class PreparedFrame:
     points: np.ndarray
     point_mask: np.ndarray
     intrinsics: np.ndarray
+    image_size: np.ndarray
     num_points: int
     points_in_view: int
     dropped_nan_rows: int
@@ -111,6 +117,11 @@ def _prepare_image(record: FrameRecord, config: DataConfig) -> np.ndarray:
             record.image_path,
             record.frame_id,
         )
+    if config.preparation == "release":
+        try:
+            return release_image(image, config.height, config.width, tuple(config.release_canvas))
+        except ValueError as error:
+            raise data_error(str(error), record.image_path, record.frame_id) from None
     if record.distortion is not None and np.any(record.distortion != 0):
         image = cv2.undistort(image, record.intrinsics, record.distortion)
     image = cv2.resize(image, (config.width, config.height), interpolation=cv2.INTER_AREA)
@@ -122,12 +133,14 @@ def prepare_frame(record: FrameRecord, config: DataConfig) -> PreparedFrame:
 
     Image: decoded as RGB; undistorted with cv2.undistort (keeping K) if record.distortion has a
     non-zero coefficient; resized once to (config.height, config.width) with cv2.INTER_AREA;
-    ImageNet mean/std normalised.
+    ImageNet mean/std normalised. With ``config.preparation == "release"``: the release's
+    preparation instead (``release.inputs.release_image``; no undistortion, as in the release).
     Points: carried into the TRUE camera frame with record.lidar_to_camera; kept if within
     [range_min, range_max] of the LiDAR, in front of the camera and inside the view widened by
     config.view_margin_deg; randomly subsampled (seeded by frame_id) to config.max_points if
     more; zero-padded to [max_points, 3] with a mask.
-    Intrinsics: K scaled to the network size (geometry.scale_intrinsics).
+    Intrinsics: K scaled to the network size (geometry.scale_intrinsics); the raw K with
+    ``preparation="release"``.
 
     Args: record: the frame; config: sizes and filters.
     Returns: PreparedFrame with image [H, W, 3], points [P, 3], point_mask [P], intrinsics [3, 3].
@@ -175,7 +188,8 @@ def prepare_frame(record: FrameRecord, config: DataConfig) -> PreparedFrame:
         image=_prepare_image(record, config),
         points=points,
         point_mask=mask,
-        intrinsics=K,
+        intrinsics=record.intrinsics.astype(np.float32) if config.preparation == "release" else K,
+        image_size=np.asarray(record.image_size, np.int32),
         num_points=len(camera),
         points_in_view=in_view,
         dropped_nan_rows=dropped,

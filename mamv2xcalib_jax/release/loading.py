@@ -11,7 +11,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from mamv2xcalib_jax.models.config import ModelConfig, release
-from mamv2xcalib_jax.models.network import build_model, example_inputs
+from mamv2xcalib_jax.models.network import build_model
+from mamv2xcalib_jax.models.summary import abstract_variables
 from mamv2xcalib_jax.release.mapping import state_dict_to_variables
 from mamv2xcalib_jax.release.pth_reader import read_checkpoint
 
@@ -29,13 +30,6 @@ def read_state_dict(source: str | Path | Mapping[str, np.ndarray]) -> dict[str, 
         with np.load(path, allow_pickle=False) as data:
             return {key: data[key] for key in data.files}
     return read_checkpoint(path).state_dict
-
-
-def variable_shapes(model: nn.Module, config: ModelConfig, stage: int) -> dict:
-    """The network's variable tree as ShapeDtypeStructs (traced, nothing computed)."""
-    image, depth = example_inputs(config, stage)
-    keys = {"params": jax.random.key(0), "dropout": jax.random.key(1)}
-    return jax.eval_shape(lambda: model.init(keys, image, depth, train=False))
 
 
 def load_release_checkpoint(source: str | Path | Mapping[str, np.ndarray], stage: int,
@@ -57,6 +51,5 @@ def load_release_checkpoint(source: str | Path | Mapping[str, np.ndarray], stage
     Raises ``ReleaseMappingError`` naming every missing, unexpected or mis-shaped key.
     """
     config = release() if config is None else config
-    model = build_model(config, stage)
-    variables = state_dict_to_variables(read_state_dict(source), variable_shapes(model, config, stage))
-    return model, jax.tree.map(jnp.asarray, variables)
+    variables = state_dict_to_variables(read_state_dict(source), abstract_variables(config, stage))
+    return build_model(config, stage), jax.tree.map(jnp.asarray, variables)
