@@ -276,8 +276,8 @@ def test_batch_shapes_target_and_no_retrace(tmp_path):
         return perturbed_depth(batch["points"], batch["point_mask"], batch["rotation"], batch["intrinsics"], 16, 24).sum()
 
     shapes = {"image": (3, 16, 24, 3), "points": (3, 256, 3), "point_mask": (3, 256), "intrinsics": (3, 3, 3),
-              "rotation": (3, 3, 3), "target": (3, 4), "sample_mask": (3,), "sample_id": (3,)}
-    dtypes = {"point_mask": np.bool_, "sample_id": np.int32}
+              "image_size": (3, 2), "rotation": (3, 3, 3), "target": (3, 4), "sample_mask": (3,), "sample_id": (3,)}
+    dtypes = {"point_mask": np.bool_, "sample_id": np.int32, "image_size": np.int32}
     for step in range(4):
         batch = loader.batch(step)
         assert {k: v.shape for k, v in batch.items()} == shapes
