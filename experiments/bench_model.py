@@ -96,7 +96,7 @@ def cases(config, stage: int):
         def loss_fn(params, batch_stats, i, d, key):
             out = model.apply({"params": {**frozen, **params}, "batch_stats": batch_stats}, i, d, train=True,
                               freeze_batch_stats=True, rngs={"dropout": key})
-            return jnp.mean(calibration_loss(target, out.quaternion)), batch_stats
+            return jnp.mean(calibration_loss(out.quaternion, target)), batch_stats
 
         trainable = {k: variables["params"][k] for k in FROZEN_PHASE_TRAINABLE}
         name = "stage-2 train step (frozen phase)"

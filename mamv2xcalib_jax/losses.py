@@ -1,8 +1,10 @@
 """Training losses as pure JAX functions.
 
-Quaternions are (w, x, y, z); ``target`` and ``prediction`` are the rotation that corrects
-the perturbation (the network's output convention). All losses reduce only where stated, so
-they compose under ``jax.vmap`` and inside a user's own loss.
+Quaternions are (w, x, y, z); ``prediction`` and ``target`` are the rotation that corrects
+the perturbation (the network's output convention). Every loss takes ``(prediction, target, ...)``
+in that order, as do the metrics. All losses reduce only where stated, so they compose under
+``jax.vmap`` and inside a user's own loss; their weights may be traced values (no Python branch
+on them), so they can be swept or scheduled under ``jax.jit``.
 """
 
 from __future__ import annotations
@@ -10,68 +12,72 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from mamv2xcalib_jax.geometry.rotations import quaternion_conjugate, quaternion_multiply, quaternion_to_matrix
-
-
-def safe_norm(x: jax.Array, axis: int = -1, eps: float = 1e-12) -> jax.Array:
-    """Euclidean norm whose gradient is 0 (not NaN) at the zero vector. [..., D] -> [...]."""
-    squared = jnp.sum(x * x, axis=axis)
-    nonzero = squared > eps
-    return jnp.where(nonzero, jnp.sqrt(jnp.where(nonzero, squared, 1.0)), 0.0)
+from mamv2xcalib_jax.geometry.rotations import (
+    quaternion_conjugate,
+    quaternion_multiply,
+    quaternion_to_matrix,
+    safe_norm,
+)
 
 
 def masked_mean(values: jax.Array, weights: jax.Array | None = None, axis: int = -1) -> jax.Array:
-    """Mean of ``values`` over ``axis`` weighted by ``weights`` (bool or float, broadcast to
-    ``values``; 0 for padding), 0 where all weights are 0. [..., N] -> [...]."""
+    """Weighted mean sum(w x) / sum(w) of ``values`` over ``axis``; 0 where the weights sum to 0.
+
+    Args: values: [..., N]; weights: optional bool mask or non-negative float weights,
+      broadcast to ``values`` (0 for padding). Returns: [...].
+    """
     if weights is None:
         return jnp.mean(values, axis=axis)
-    w = jnp.broadcast_to(weights.astype(values.dtype), values.shape)
-    return jnp.sum(values * w, axis=axis) / jnp.maximum(jnp.sum(w, axis=axis), 1.0)
+    w = jnp.broadcast_to(jnp.asarray(weights).astype(values.dtype), values.shape)
+    total = jnp.sum(w, axis=axis)
+    nonzero = total > 0
+    return jnp.where(nonzero, jnp.sum(values * w, axis=axis) / jnp.where(nonzero, total, 1.0), 0.0)
 
 
-def quaternion_angle(q: jax.Array, r: jax.Array) -> jax.Array:
-    """Geodesic angle between two rotations, 2 atan2(|v|, |w|) of q * conj(r), in radians.
+def quaternion_angle(prediction: jax.Array, target: jax.Array) -> jax.Array:
+    """Geodesic angle between two rotations, 2 atan2(|v|, |w|) of prediction * conj(target), in radians.
 
-    Invariant to the sign and the scale of either quaternion; its gradient is finite at zero
-    error. Args: q, r: [..., 4]. Returns: [...].
+    Symmetric; invariant to the sign and the scale of either quaternion; its gradient is finite
+    at zero error. Args: prediction, target: [..., 4]. Returns: [...].
     """
-    difference = quaternion_multiply(q, quaternion_conjugate(r))
+    difference = quaternion_multiply(prediction, quaternion_conjugate(target))
     return 2.0 * jnp.arctan2(safe_norm(difference[..., 1:]), jnp.abs(difference[..., 0]))
 
 
 def point_cloud_loss(
-    points: jax.Array, q_gt: jax.Array, q_pred: jax.Array, mask: jax.Array | None = None
+    prediction: jax.Array, target: jax.Array, points: jax.Array, mask: jax.Array | None = None
 ) -> jax.Array:
     """Mean distance in metres that the residual rotation moves the points.
 
-    The residual is R_res = R(q_gt)^T R(q_pred); the loss is mean_i |R_res p_i - p_i|, the
+    The residual is R_res = R(target)^T R(prediction); the loss is mean_i |R_res p_i - p_i|, the
     release's |inv(T_gt^-1 T_pred) p - p| for pure rotations.
 
-    Args: points: [..., N, 3] camera frame; q_gt, q_pred: [..., 4]; mask: optional [..., N]
+    Args: prediction, target: [..., 4]; points: [..., N, 3] camera frame; mask: optional [..., N]
       bool/float weights of real points. Returns: [...].
     """
-    residual = quaternion_multiply(quaternion_conjugate(q_gt), q_pred)
+    residual = quaternion_multiply(quaternion_conjugate(target), prediction)
     R = quaternion_to_matrix(residual)
     moved = points @ jnp.swapaxes(R, -1, -2)
     return masked_mean(safe_norm(moved - points), mask)
 
 
 def calibration_loss(
-    q_gt: jax.Array,
-    q_pred: jax.Array,
+    prediction: jax.Array,
+    target: jax.Array,
     points: jax.Array | None = None,
     mask: jax.Array | None = None,
-    rotation_weight: float = 0.9,
-    point_weight: float = 0.1,
+    rotation_weight: float | jax.Array = 0.9,
+    point_weight: float | jax.Array = 0.1,
 ) -> jax.Array:
     """rotation_weight * quaternion_angle + point_weight * point_cloud_loss, per sample.
 
-    Args: q_gt, q_pred: [..., 4]; points: optional [..., N, 3] (no point term if None);
-      mask: optional [..., N]. Returns: [...].
+    Args: prediction, target: [..., 4]; points: optional [..., N, 3] (no point term if None);
+      mask: optional [..., N]; rotation_weight, point_weight: scalars, may be traced.
+    Returns: [...].
     """
-    loss = rotation_weight * quaternion_angle(q_pred, q_gt)
-    if points is not None and point_weight:
-        loss = loss + point_weight * point_cloud_loss(points, q_gt, q_pred, mask)
+    loss = rotation_weight * quaternion_angle(prediction, target)
+    if points is not None:
+        loss = loss + point_weight * point_cloud_loss(prediction, target, points, mask)
     return loss
 
 
@@ -80,21 +86,23 @@ def sequence_loss(
     target: jax.Array,
     points: jax.Array | None = None,
     mask: jax.Array | None = None,
-    gamma: float = 0.8,
-    rotation_weight: float = 0.9,
-    point_weight: float = 0.1,
+    gamma: float | jax.Array = 0.8,
+    rotation_weight: float | jax.Array = 0.9,
+    point_weight: float | jax.Array = 0.1,
     sample_weights: jax.Array | None = None,
 ) -> jax.Array:
     """Weighted sum over iterations of the batch-mean calibration loss, weights gamma^(N-1-i).
 
     Args: predictions: [iters, B, 4]; target: [B, 4]; points: optional [B, N, 3];
-      mask: optional [B, N]; sample_weights: optional [B] (0 for padding samples).
+      mask: optional [B, N]; gamma and the loss weights: scalars, may be traced;
+      sample_weights: optional [B] (0 for padding samples).
     Returns: scalar.
     """
     iterations = predictions.shape[0]
-    per_sample = jax.vmap(lambda q: calibration_loss(target, q, points, mask, rotation_weight, point_weight))(
+    per_sample = jax.vmap(lambda q: calibration_loss(q, target, points, mask, rotation_weight, point_weight))(
         predictions
     )  # [iters, B]
     per_iteration = masked_mean(per_sample, sample_weights)
-    weights = gamma ** jnp.arange(iterations - 1, -1, -1, dtype=per_iteration.dtype)
+    exponents = jnp.arange(iterations - 1, -1, -1, dtype=per_iteration.dtype)
+    weights = jnp.asarray(gamma, per_iteration.dtype) ** exponents
     return jnp.sum(weights * per_iteration)

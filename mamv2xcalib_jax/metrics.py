@@ -22,15 +22,15 @@ ERROR_NAMES = ("total", "roll", "pitch", "yaw")
 PERCENTILES = (50, 90, 95, 99)
 
 
-def rotation_errors(q_pred: jax.Array, q_gt: jax.Array) -> dict[str, jax.Array]:
-    """Per-sample errors in degrees.
+def rotation_errors(prediction: jax.Array, target: jax.Array) -> dict[str, jax.Array]:
+    """Per-sample errors in degrees, read from R(prediction) R(target)^T.
 
-    Args: q_pred, q_gt: [..., 4] corrections (w, x, y, z).
+    Args: prediction, target: [..., 4] corrections (w, x, y, z), in the losses' order.
     Returns: {"total", "roll", "pitch", "yaw"} each [...].
     """
-    residual = quaternion_to_matrix(q_pred) @ jnp.swapaxes(quaternion_to_matrix(q_gt), -1, -2)
+    residual = quaternion_to_matrix(prediction) @ jnp.swapaxes(quaternion_to_matrix(target), -1, -2)
     roll, pitch, yaw = jnp.moveaxis(jnp.abs(jnp.rad2deg(matrix_to_roll_pitch_yaw(residual))), -1, 0)
-    total = jnp.rad2deg(quaternion_angle(q_pred, q_gt))
+    total = jnp.rad2deg(quaternion_angle(prediction, target))
     return {"total": total, "roll": roll, "pitch": pitch, "yaw": yaw}
 
 

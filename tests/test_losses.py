@@ -33,9 +33,9 @@ def test_point_cloud_loss_closed_form_for_a_rotation_about_z():
     q_gt = jnp.array([1.0, 0, 0, 0])
     points = jnp.array([[3.0, 4.0, 7.0], [0.0, 1.0, -2.0], [1.0, 0.0, 0.0]])
     expected = np.mean([5.0, 1.0, 1.0]) * 2 * np.sin(theta / 2)
-    np.testing.assert_allclose(float(point_cloud_loss(points, q_gt, q_pred)), expected, rtol=1e-5)
+    np.testing.assert_allclose(float(point_cloud_loss(q_pred, q_gt, points)), expected, rtol=1e-5)
     mask = jnp.array([True, False, True])
-    np.testing.assert_allclose(float(point_cloud_loss(points, q_gt, q_pred, mask)), 3.0 * 2 * np.sin(theta / 2),
+    np.testing.assert_allclose(float(point_cloud_loss(q_pred, q_gt, points, mask)), 3.0 * 2 * np.sin(theta / 2),
                                rtol=1e-5)
 
 
@@ -44,8 +44,8 @@ def test_losses_are_zero_with_finite_gradients_at_zero_error():
     points = jnp.asarray(np.random.default_rng(1).normal(size=(20, 3)) * 10, jnp.float32)
     fns = {
         "angle": lambda p: quaternion_angle(p, q),
-        "points": lambda p: point_cloud_loss(points, q, p),
-        "total": lambda p: calibration_loss(q, p, points),
+        "points": lambda p: point_cloud_loss(p, q, points),
+        "total": lambda p: calibration_loss(p, q, points),
     }
     for name, fn in fns.items():
         assert abs(float(fn(q))) < 1e-3, name
@@ -62,8 +62,8 @@ def test_loss_gradients_match_finite_differences(which):
     mask = jnp.asarray(rng.uniform(size=(3, 16)) > 0.3)
     fns = {
         "angle": lambda p: jnp.sum(quaternion_angle(p, q_gt)),
-        "points": lambda p: jnp.sum(point_cloud_loss(points, q_gt, p, mask)),
-        "total": lambda p: jnp.sum(calibration_loss(q_gt, p, points, mask)),
+        "points": lambda p: jnp.sum(point_cloud_loss(p, q_gt, points, mask)),
+        "total": lambda p: jnp.sum(calibration_loss(p, q_gt, points, mask)),
         "sequence": lambda p: sequence_loss(jnp.stack([p, p * 1.1, p + 0.05]), q_gt, points, mask),
     }
     with jax.enable_x64(True):
@@ -74,7 +74,7 @@ def test_sequence_loss_weights_iterations_geometrically():
     rng = np.random.default_rng(3)
     target = jnp.asarray(unit(rng.normal(size=(2, 4))), jnp.float32)
     predictions = jnp.asarray(unit(rng.normal(size=(4, 2, 4))), jnp.float32)
-    expected = sum(0.8 ** (3 - i) * float(jnp.mean(calibration_loss(target, predictions[i]))) for i in range(4))
+    expected = sum(0.8 ** (3 - i) * float(jnp.mean(calibration_loss(predictions[i], target))) for i in range(4))
     got = jax.jit(sequence_loss)(predictions, target)
     np.testing.assert_allclose(float(got), expected, rtol=1e-5)
     # Padding samples with weight 0 do not count.
@@ -89,5 +89,5 @@ def test_losses_vmap_over_a_batch():
     q_gt = jnp.asarray(unit(rng.normal(size=(5, 4))), jnp.float32)
     q_pred = jnp.asarray(unit(rng.normal(size=(5, 4))), jnp.float32)
     points = jnp.asarray(rng.normal(size=(5, 8, 3)), jnp.float32)
-    vmapped = jax.vmap(calibration_loss)(q_gt, q_pred, points)
-    np.testing.assert_allclose(np.asarray(vmapped), np.asarray(calibration_loss(q_gt, q_pred, points)), rtol=1e-5)
+    vmapped = jax.vmap(calibration_loss)(q_pred, q_gt, points)
+    np.testing.assert_allclose(np.asarray(vmapped), np.asarray(calibration_loss(q_pred, q_gt, points)), rtol=1e-5)

@@ -177,8 +177,20 @@ def test_low_precision_input_keeps_float32_state():
     np.testing.assert_allclose(np.asarray(y, np.float32), reference, rtol=2e-2, atol=2e-2)
 
 
+@pytest.mark.parametrize("backend, expected", [("cpu", "scan"), ("gpu", "associative"), ("tpu", "associative")])
+def test_auto_is_the_sequential_scan_on_cpu_only(monkeypatch, backend, expected):
+    monkeypatch.setattr(jax, "default_backend", lambda: backend)
+    assert resolve_scan_method("auto") == expected
+
+
+def test_auto_matches_the_numpy_loop_on_this_backend():
+    x = make_inputs(seed=7)
+    y = jax.jit(lambda inputs: selective_scan(**inputs, method="auto", delta_softplus=True))(x)
+    np.testing.assert_allclose(np.asarray(y), numpy_scan(**x, delta_softplus=True), rtol=1e-4, atol=1e-5)
+
+
 def test_method_resolution_and_errors():
-    assert resolve_scan_method("auto") == "scan"  # the test suite runs on CPU
+    assert resolve_scan_method("auto") in ("scan", "associative")
     assert resolve_scan_method("associative") == "associative"
     x = make_inputs()
     with pytest.raises(ValueError, match="scan method"):

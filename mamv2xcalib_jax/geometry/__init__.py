@@ -19,6 +19,7 @@ from mamv2xcalib_jax.geometry.rotations import (
     quaternion_multiply,
     quaternion_to_matrix,
     rotation_angle,
+    safe_norm,
     sample_rotation_perturbation,
 )
 from mamv2xcalib_jax.geometry.transforms import (
@@ -49,6 +50,7 @@ __all__ = [
     "rotate_points",
     "rotation_angle",
     "rotation_homography",
+    "safe_norm",
     "sample_rotation_perturbation",
     "scale_intrinsics",
     "transform_points",

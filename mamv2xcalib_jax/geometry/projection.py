@@ -64,8 +64,10 @@ def depth_map(
 
     Not differentiable with respect to where the points land: pixels are chosen by ``floor``, so
     the gradient with respect to the points (and so to a rotation applied to them) flows only into
-    the depth values of the winning pixels, never into which pixels they are. For a gradient with
-    respect to the rotation, use a soft alignment objective (``mamv2xcalib_jax.refinement``).
+    the depth values of the winning pixels, 1 / max_depth per unit of z below the clip, never into
+    which pixels they are. A rotation about the optical axis, which moves every pixel and no
+    depth, has gradient exactly 0. For a gradient with respect to the rotation, use a soft
+    alignment objective (``mamv2xcalib_jax.refinement``).
 
     Args: points_cam: [N, 3] camera frame; K: [3, 3]; height, width: static ints;
       valid: optional [N] bool mask of real (non-padding) points.

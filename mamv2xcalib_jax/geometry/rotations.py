@@ -45,9 +45,24 @@ def normalize_quaternion(q: jax.Array, canonical: bool = True) -> jax.Array:
     return jnp.where(q[..., :1] < 0, -q, q) if canonical else q
 
 
+def safe_norm(x: jax.Array, axis: int = -1, eps: float = 1e-12) -> jax.Array:
+    """Euclidean norm, 0 where the squared norm is <= ``eps``, with gradient 0 (not NaN) there.
+
+    [..., D] -> [...]. ``eps=0`` keeps the exact norm of every non-zero vector.
+    """
+    squared = jnp.sum(x * x, axis=axis)
+    nonzero = squared > eps
+    return jnp.where(nonzero, jnp.sqrt(jnp.where(nonzero, squared, 1.0)), 0.0)
+
+
 def quaternion_to_matrix(q: jax.Array) -> jax.Array:
-    """Rotation matrix of a quaternion (normalised first). [..., 4] -> [..., 3, 3]."""
-    q = q / jnp.linalg.norm(q, axis=-1, keepdims=True)
+    """Rotation matrix of a quaternion (normalised first). [..., 4] -> [..., 3, 3].
+
+    The zero quaternion, which is no rotation, gives the identity with a zero gradient (finite,
+    not NaN), so padding or a collapsed network output cannot poison a batch.
+    """
+    squared = jnp.sum(q * q, axis=-1, keepdims=True)
+    q = q / jnp.sqrt(jnp.where(squared > 0, squared, 1.0))
     w, x, y, z = jnp.moveaxis(q, -1, 0)
     rows = [
         [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
@@ -138,9 +153,18 @@ def matrix_to_roll_pitch_yaw(R: jax.Array) -> jax.Array:
 
 
 def rotation_angle(R: jax.Array) -> jax.Array:
-    """Angle of a rotation matrix from its trace, in radians. [..., 3, 3] -> [...]."""
-    cos = (jnp.trace(R, axis1=-2, axis2=-1) - 1.0) / 2.0
-    return jnp.arccos(jnp.clip(cos, -1.0, 1.0))
+    """Angle in [0, pi] of a rotation matrix, in radians. [..., 3, 3] -> [...].
+
+    atan2(sin, cos) with sin * axis read from the skew part of R and cos from its trace. Unlike
+    arccos of the trace, it keeps full precision near the identity (arccos reads angles below
+    ~1e-8 rad as 0 in float64) and its gradient stays bounded there; at exactly the identity,
+    where the angle has a cone-shaped minimum, the gradient is 0.
+    """
+    sin_axis = 0.5 * jnp.stack(
+        [R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]], axis=-1
+    )
+    cos = 0.5 * (jnp.trace(R, axis1=-2, axis2=-1) - 1.0)
+    return jnp.arctan2(safe_norm(sin_axis, eps=0.0), cos)
 
 
 def mean_quaternion(q: jax.Array, axis: int = -2) -> jax.Array:

@@ -11,6 +11,7 @@ parameters drop into a stage-2 tree by name.
 
 from __future__ import annotations
 
+import functools
 from typing import NamedTuple
 
 import flax.linen as nn
@@ -166,11 +167,15 @@ def init_variables(config: ModelConfig, stage: int, key: jax.Array) -> dict:
     """``{"params": ..., "batch_stats": ...}`` of the stage-``stage`` network, initialised from ``key``.
 
     The initialisers draw from an "rbg" key derived from ``key``: XLA:CPU compiles ~100 threefry
-    initialisers 5-10x slower (tens of seconds for the three ResNets). Runs jitted.
+    initialisers 5-10x slower (tens of seconds for the three ResNets). Runs jitted, traced and
+    compiled once per (config, stage, key type): later calls with other keys reuse it.
     """
-    model = build_model(config, stage)
+    return dict(_jitted_init(config, stage, key))
+
+
+@functools.partial(jax.jit, static_argnums=(0, 1))
+def _jitted_init(config: ModelConfig, stage: int, key: jax.Array) -> dict:
     image, depth = example_inputs(config, stage)
     rbg = jax.random.wrap_key_data(jax.random.bits(key, (4,), jnp.uint32), impl="rbg")
     params_key, dropout_key = jax.random.split(rbg)
-    init = jax.jit(lambda k1, k2: model.init({"params": k1, "dropout": k2}, image, depth, train=False))
-    return dict(init(params_key, dropout_key))
+    return build_model(config, stage).init({"params": params_key, "dropout": dropout_key}, image, depth, train=False)
