@@ -42,7 +42,7 @@ def make_train_step(model: nn.Module, config: ExperimentConfig, optimizer: optax
             loss = sequence_loss(output.quaternions, batch["target"], points, mask, train.gamma,
                                  train.rotation_weight, train.point_weight, sample_weights=weights)
         else:
-            per_sample = calibration_loss(batch["target"], output.quaternion, points, mask,
+            per_sample = calibration_loss(output.quaternion, batch["target"], points, mask,
                                           train.rotation_weight, train.point_weight)
             loss = masked_mean(per_sample, weights)
         return loss, (output, updates.get("batch_stats", state.batch_stats))
