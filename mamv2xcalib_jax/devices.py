@@ -13,6 +13,7 @@ from typing import Any
 
 import jax
 import numpy as np
+from jax.experimental import multihost_utils
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 
@@ -36,16 +37,25 @@ def replicate(tree: Any, mesh: Mesh) -> Any:
 def shard_batch(batch: dict[str, np.ndarray], mesh: Mesh) -> dict[str, jax.Array]:
     """Split each array of a host batch along its first axis over the "data" axis.
 
-    The batch size must be a multiple of the device count (the loaders pad to one).
+    With several processes the host batch is this process's share of the rows and the result the
+    global batch, the shares stacked in process order. The host batch size must be a multiple of
+    this process's device count (the loaders pad to one).
     """
-    devices = mesh.devices.size
+    devices = len(mesh.local_devices)
     sharding = NamedSharding(mesh, PartitionSpec("data"))
     out = {}
     for name, array in batch.items():
         if array.shape[0] % devices:
-            raise ValueError(f"batch[{name!r}] has {array.shape[0]} samples, not a multiple of {devices} devices")
+            raise ValueError(f"batch[{name!r}] has {array.shape[0]} samples, not a multiple of {devices} local devices")
         if jax.process_count() > 1:
             out[name] = jax.make_array_from_process_local_data(sharding, array)
         else:
             out[name] = jax.device_put(array, sharding)
     return out
+
+
+def to_host(array: jax.Array | np.ndarray) -> np.ndarray:
+    """The whole value of a (possibly multi-process, sharded) array as NumPy, on every process."""
+    if jax.process_count() == 1 or isinstance(array, np.ndarray) or array.is_fully_addressable:
+        return np.asarray(array)
+    return np.asarray(multihost_utils.process_allgather(array, tiled=True))

@@ -8,8 +8,10 @@ C_k ... C_1 (the last stage's correction applied last), so the points of the ini
 p_init = R_err p are corrected to C_k ... C_1 R_err p. The final error compares C_k ... C_1 with
 the true correction R_err^T.
 
-The loop is the same on one device or N: each batch is sharded over the "data" axis of a mesh,
-the last partial batch is padded by the loader and masked here, so every sample counts once.
+The loop is the same on one device or N, in one process or several: each batch is sharded over
+the "data" axis of a mesh (with several processes, each loads its share of the rows), the last
+partial batch is padded by the loader and masked here, so every sample counts once; every process
+gets the errors of all samples.
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ from tqdm import tqdm
 
 from mamv2xcalib_jax.checkpoints import restore_variables
 from mamv2xcalib_jax.config import from_dict
-from mamv2xcalib_jax.devices import replicate, shard_batch
+from mamv2xcalib_jax.devices import replicate, shard_batch, to_host
 from mamv2xcalib_jax.experiment import ExperimentConfig
 from mamv2xcalib_jax.geometry import matrix_to_quaternion, mean_quaternion, perturbed_depth, quaternion_to_matrix
 from mamv2xcalib_jax.metrics import rotation_errors
@@ -88,7 +90,11 @@ def make_stage_predictor(stage: CascadeStage) -> Callable[[dict, dict, jax.Array
     return _predictor(stage.model, stage.config, stage.fusion)
 
 
-_rotation_errors = jax.jit(rotation_errors)
+@jax.jit
+def _estimate_errors(estimate: jax.Array, target: jax.Array) -> dict[str, jax.Array]:
+    """rotation_errors of estimates [B, 3, 3] against targets [B, 4], compiled: on arrays spread
+    over several processes only compiled code runs."""
+    return rotation_errors(matrix_to_quaternion(estimate), target)
 
 
 @functools.lru_cache(maxsize=32)
@@ -138,23 +144,23 @@ def run_cascade(stages: Sequence[CascadeStage], batches: Iterable[dict], mesh: M
     for index, host_batch in enumerate(iterator):
         if max_batches is not None and index >= max_batches:
             break
-        real = np.asarray(host_batch["sample_mask"]) > 0
         batch = shard_batch(host_batch, mesh)
+        real = to_host(batch["sample_mask"]) > 0  # of the global batch: every process's rows
         target = batch["target"]
         estimate = jnp.broadcast_to(jnp.eye(3, dtype=jnp.float32), batch["rotation"].shape)
 
         def record(label: str, estimate: jax.Array) -> None:
-            errors = _rotation_errors(matrix_to_quaternion(estimate), target)
-            collected[label].append({k: np.asarray(v)[real] for k, v in errors.items()})
+            errors = _estimate_errors(estimate, target)
+            collected[label].append({k: to_host(v)[real] for k, v in errors.items()})
 
         record("initial", estimate)
         for stage, predict, stage_variables in zip(stages, predictors, variables):
             correction = predict(stage_variables, batch, estimate @ batch["rotation"])
             estimate = correction @ estimate
             record(stage.label, estimate)
-        perturbations.append(np.asarray(host_batch["rotation"])[real])
-        corrections.append(np.asarray(estimate)[real])
-        ids.append(np.asarray(host_batch["sample_id"])[real])
+        perturbations.append(to_host(batch["rotation"])[real])
+        corrections.append(to_host(estimate)[real])
+        ids.append(to_host(batch["sample_id"])[real])
     if not ids:
         raise ValueError("the evaluation saw no batch: is the split empty after filtering?")
     errors = {label: {k: np.concatenate([c[k] for c in chunks]) for k in chunks[0]}

@@ -141,6 +141,9 @@ class BatchLoader:
     sample_id -1); perturbations fixed by (seed, split) and stored in perturbation_dir.
     Frames farther than the split's distance bound (config.train_max_distance /
     eval_max_distance) are left out and counted in `stats`.
+    With several processes (``process_count`` > 1) every process plans the same global batches
+    and assembles only its contiguous share of the rows, in process order, so that the global
+    batch that ``devices.shard_batch`` builds from the shares holds each sample once.
 
     Use as a context manager (or call close()) to stop the threads when leaving a pass early.
 
@@ -155,8 +158,11 @@ class BatchLoader:
         the same perturbations from the seed without storing them.
       pad_to_multiple: the batch size is rounded up to a multiple of this (the device count).
       progress: a tqdm bar for val/test passes.
+      process_index, process_count: this process's rank and the number of processes
+        (``jax.process_index()``, ``jax.process_count()``); the batch size must divide among them.
 
-    Attributes: frames (after the distance filter), batch_size, steps_per_epoch (train), stats.
+    Attributes: frames (after the distance filter), batch_size (global), local_batch_size (the
+      rows this process assembles), steps_per_epoch (train), stats (of this process's rows).
     """
 
     def __init__(
@@ -170,6 +176,8 @@ class BatchLoader:
         perturbation_dir=None,
         pad_to_multiple: int = 1,
         progress: bool = False,
+        process_index: int = 0,
+        process_count: int = 1,
     ):
         if split not in SPLITS:
             raise ValueError(f"split must be one of {SPLITS}, got {split!r}")
@@ -187,6 +195,13 @@ class BatchLoader:
         if not self.frames:
             raise data_error(f"no {split} frame left: {len(frames)} frames, all beyond the distance bound {bound} m")
         self.batch_size = math.ceil(config.batch_size / pad_to_multiple) * pad_to_multiple
+        if not 0 <= process_index < process_count or self.batch_size % process_count:
+            raise ValueError(
+                f"process {process_index} of {process_count}: need 0 <= index < count and a batch size "
+                f"({self.batch_size}) that divides among the processes"
+            )
+        self.local_batch_size = self.batch_size // process_count
+        self._rows = slice(process_index * self.local_batch_size, (process_index + 1) * self.local_batch_size)
         if config.view_margin_deg < largest_rotation_deg(max_deg):
             _log.warning(
                 "view_margin_deg %g is below the largest rotation of a +-%g deg perturbation (%.1f deg): points "
@@ -251,6 +266,10 @@ class BatchLoader:
 
     # Batches.
     def _plan(self, step: int) -> list[_Slot]:
+        """This process's rows of global batch ``step``."""
+        return self._global_plan(step)[self._rows]
+
+    def _global_plan(self, step: int) -> list[_Slot]:
         B = self.batch_size
         if self.training:
             epoch, position = divmod(step, self.steps_per_epoch)

@@ -71,9 +71,10 @@ def on_host():
     """Context in which the pipeline's few JAX calls run on the CPU.
 
     On an accelerator they would queue behind the running training step on its stream and stall
-    the decode threads until the step ends. (jax.default_device is thread-local.)
+    the decode threads until the step ends. (jax.default_device is thread-local.) This process's
+    own CPU: with several processes, ``jax.devices("cpu")[0]`` belongs to process 0.
     """
-    return jax.default_device(jax.devices("cpu")[0])
+    return jax.default_device(jax.local_devices(backend="cpu")[0])
 
 
 def view_sine(points: np.ndarray, K: np.ndarray, height: int, width: int) -> np.ndarray:

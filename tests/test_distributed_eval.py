@@ -1,0 +1,88 @@
+"""Evaluation on several hosts, for real: two processes on this machine joined by
+``jax.distributed`` (CPU collectives over gloo, a localhost coordinator), one CPU device each,
+give the metrics of a one-process evaluation, each sample counted once."""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+WORKER = """
+import json, sys
+import jax
+root, tests_dir, process_id, processes, port = sys.argv[1], sys.argv[2], *map(int, sys.argv[3:6])
+if processes > 1:
+    jax.config.update("jax_cpu_collectives_implementation", "gloo")
+    jax.distributed.initialize(f"localhost:{port}", num_processes=processes, process_id=process_id)
+sys.path.insert(0, tests_dir)
+from conftest import TINY_MODEL
+from mamv2xcalib_jax.devices import data_mesh
+from mamv2xcalib_jax.experiment import experiment_preset
+from mamv2xcalib_jax.inference import CascadeStage, run_cascade
+from mamv2xcalib_jax.models.network import build_model, init_variables
+from mamv2xcalib_jax.pipeline.loader import BatchLoader
+from mamv2xcalib_jax.readers import load_frames
+
+assert jax.process_count() == processes and len(jax.local_devices()) == 1, (jax.process_count(), jax.devices())
+config = experiment_preset("cpu", 1, TINY_MODEL + ["data.batch_size=4", "model.iters_stage1=1"])
+frames = load_frames(root, "test")
+model, variables = build_model(config.model, 1), init_variables(config.model, 1, jax.random.PRNGKey(0))
+stages = [CascadeStage(label, model, variables, config) for label in ("first", "second")]
+mesh = data_mesh()
+with BatchLoader(frames, config.data, "test", 0, 20.0, pad_to_multiple=mesh.devices.size,
+                 process_index=jax.process_index(), process_count=jax.process_count()) as loader:
+    result = run_cascade(stages, loader, mesh)
+    batches, local_rows = len(loader), loader.local_batch_size
+print("RESULT" + json.dumps({
+    "ids": result.sample_ids.tolist(), "frames": len(frames), "batches": batches, "local_rows": local_rows,
+    "corrections": result.corrections.tolist(),
+    "errors": {k: {m: v.tolist() for m, v in e.items()} for k, e in result.errors.items()}}))
+"""
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("localhost", 0))
+        return s.getsockname()[1]
+
+
+def test_two_process_eval_equals_one_process_eval_and_counts_each_sample_once(tiny_benchmark, tmp_path):
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}  # one CPU device per process
+    env["JAX_PLATFORMS"] = "cpu"
+    port = _free_port()
+    tests_dir = str(Path(__file__).parent)
+    runs = [(0, 2), (1, 2), (0, 1)]  # (rank, processes): the pair, and the one-process reference
+    logs = [(tmp_path / f"{i}.out", tmp_path / f"{i}.err") for i in range(len(runs))]
+    workers = []
+    try:
+        for (rank, processes), (out, err) in zip(runs, logs):
+            with open(out, "w") as stdout, open(err, "w") as stderr:  # files: a full pipe cannot stall a collective
+                workers.append(subprocess.Popen(
+                    [sys.executable, "-c", WORKER, str(tiny_benchmark), tests_dir, str(rank), str(processes), str(port)],
+                    env=env, stdout=stdout, stderr=stderr))
+        for worker, (_, err) in zip(workers, logs):
+            worker.wait(timeout=300)
+            assert worker.returncode == 0, err.read_text()[-3000:]
+    finally:
+        for worker in workers:
+            if worker.poll() is None:
+                worker.kill()
+                worker.wait()
+    outputs = [json.loads(out.read_text().split("RESULT", 1)[1]) for out, _ in logs]
+    first, second, single = outputs
+    assert first["local_rows"] == second["local_rows"] == 2 and single["local_rows"] == 4
+    assert first["batches"] == single["batches"] >= 2  # a padded last batch, split across the processes
+    # Both processes hold the results of all samples, in the one-process order, each sample once.
+    assert sorted(single["ids"]) == list(range(single["frames"]))
+    for run in (first, second):
+        assert run["ids"] == single["ids"]
+        np.testing.assert_allclose(run["corrections"], single["corrections"], rtol=1e-5, atol=1e-5)
+        for label, errors in single["errors"].items():
+            for name, values in errors.items():
+                np.testing.assert_allclose(run["errors"][label][name], values, rtol=1e-5, atol=1e-4)
