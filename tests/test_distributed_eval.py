@@ -12,6 +12,12 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
+
+from conftest import TINY_MODEL
+from mamv2xcalib_jax.experiment import experiment_preset
+from mamv2xcalib_jax.pipeline.loader import BatchLoader
+from mamv2xcalib_jax.readers import load_frames
 
 WORKER = """
 import json, sys
@@ -35,8 +41,7 @@ frames = load_frames(root, "test")
 model, variables = build_model(config.model, 1), init_variables(config.model, 1, jax.random.PRNGKey(0))
 stages = [CascadeStage(label, model, variables, config) for label in ("first", "second")]
 mesh = data_mesh()
-with BatchLoader(frames, config.data, "test", 0, 20.0, pad_to_multiple=mesh.devices.size,
-                 process_index=jax.process_index(), process_count=jax.process_count()) as loader:
+with BatchLoader(frames, config.data, "test", 0, 20.0, pad_to_multiple=mesh.devices.size) as loader:
     result = run_cascade(stages, loader, mesh)
     batches, local_rows = len(loader), loader.local_batch_size
 print("RESULT" + json.dumps({
@@ -44,6 +49,24 @@ print("RESULT" + json.dumps({
     "corrections": result.corrections.tolist(),
     "errors": {k: {m: v.tolist() for m, v in e.items()} for k, e in result.errors.items()}}))
 """
+
+
+@pytest.mark.parametrize("split", ["train", "test"])
+def test_the_processes_shares_stack_to_the_global_batch(tiny_benchmark, split):
+    config = experiment_preset("cpu", 1, TINY_MODEL + ["data.batch_size=4"]).data
+    frames = load_frames(tiny_benchmark, split)
+    loaders = [BatchLoader(frames, config, split, 0, 5.0, process_index=i, process_count=count)
+               for count in (1, 2) for i in range(count)]
+    whole, first, second = loaders
+    assert (whole.local_batch_size, first.local_batch_size, second.local_batch_size) == (4, 2, 2)
+    steps = range(2) if split == "train" else range(len(whole))
+    assert split == "train" or len(first) == len(second) == len(whole) >= 2
+    for step in steps:
+        expected = whole.batch(step)
+        for name, array in expected.items():
+            np.testing.assert_array_equal(np.concatenate([first.batch(step)[name], second.batch(step)[name]]), array)
+    with pytest.raises(ValueError, match="divides among the processes"):
+        BatchLoader(frames, config, split, 0, 5.0, process_index=0, process_count=3)
 
 
 def _free_port() -> int:

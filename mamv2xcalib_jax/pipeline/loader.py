@@ -29,6 +29,7 @@ import threading
 from collections.abc import Iterator, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
 
+import jax
 import numpy as np
 from tqdm import tqdm
 
@@ -141,7 +142,7 @@ class BatchLoader:
     sample_id -1); perturbations fixed by (seed, split) and stored in perturbation_dir.
     Frames farther than the split's distance bound (config.train_max_distance /
     eval_max_distance) are left out and counted in `stats`.
-    With several processes (``process_count`` > 1) every process plans the same global batches
+    With several JAX processes (``jax.distributed``) every process plans the same global batches
     and assembles only its contiguous share of the rows, in process order, so that the global
     batch that ``devices.shard_batch`` builds from the shares holds each sample once.
 
@@ -158,8 +159,8 @@ class BatchLoader:
         the same perturbations from the seed without storing them.
       pad_to_multiple: the batch size is rounded up to a multiple of this (the device count).
       progress: a tqdm bar for val/test passes.
-      process_index, process_count: this process's rank and the number of processes
-        (``jax.process_index()``, ``jax.process_count()``); the batch size must divide among them.
+      process_index, process_count: this process's rank and the number of processes (default:
+        ``jax.process_index()``, ``jax.process_count()``); the batch size must divide among them.
 
     Attributes: frames (after the distance filter), batch_size (global), local_batch_size (the
       rows this process assembles), steps_per_epoch (train), stats (of this process's rows).
@@ -176,8 +177,8 @@ class BatchLoader:
         perturbation_dir=None,
         pad_to_multiple: int = 1,
         progress: bool = False,
-        process_index: int = 0,
-        process_count: int = 1,
+        process_index: int | None = None,
+        process_count: int | None = None,
     ):
         if split not in SPLITS:
             raise ValueError(f"split must be one of {SPLITS}, got {split!r}")
@@ -195,6 +196,8 @@ class BatchLoader:
         if not self.frames:
             raise data_error(f"no {split} frame left: {len(frames)} frames, all beyond the distance bound {bound} m")
         self.batch_size = math.ceil(config.batch_size / pad_to_multiple) * pad_to_multiple
+        process_index = jax.process_index() if process_index is None else process_index
+        process_count = jax.process_count() if process_count is None else process_count
         if not 0 <= process_index < process_count or self.batch_size % process_count:
             raise ValueError(
                 f"process {process_index} of {process_count}: need 0 <= index < count and a batch size "
