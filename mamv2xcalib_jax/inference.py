@@ -90,11 +90,7 @@ def make_stage_predictor(stage: CascadeStage) -> Callable[[dict, dict, jax.Array
     return _predictor(stage.model, stage.config, stage.fusion)
 
 
-@jax.jit
-def _estimate_errors(estimate: jax.Array, target: jax.Array) -> dict[str, jax.Array]:
-    """rotation_errors of estimates [B, 3, 3] against targets [B, 4], compiled: on arrays spread
-    over several processes only compiled code runs."""
-    return rotation_errors(matrix_to_quaternion(estimate), target)
+_rotation_errors = jax.jit(rotation_errors)
 
 
 @functools.lru_cache(maxsize=32)
@@ -145,13 +141,15 @@ def run_cascade(stages: Sequence[CascadeStage], batches: Iterable[dict], mesh: M
         if max_batches is not None and index >= max_batches:
             break
         batch = shard_batch(host_batch, mesh)
-        real = to_host(batch["sample_mask"]) > 0  # of the global batch: every process's rows
-        target = batch["target"]
+        # The global batch's rows (every process's) on every process; the errors of all samples
+        # are computed on each (a few numbers per sample).
+        real = to_host(batch["sample_mask"]) > 0
+        target = to_host(batch["target"])
         estimate = jnp.broadcast_to(jnp.eye(3, dtype=jnp.float32), batch["rotation"].shape)
 
         def record(label: str, estimate: jax.Array) -> None:
-            errors = _estimate_errors(estimate, target)
-            collected[label].append({k: to_host(v)[real] for k, v in errors.items()})
+            errors = _rotation_errors(matrix_to_quaternion(to_host(estimate)), target)
+            collected[label].append({k: np.asarray(v)[real] for k, v in errors.items()})
 
         record("initial", estimate)
         for stage, predict, stage_variables in zip(stages, predictors, variables):

@@ -61,8 +61,9 @@ def quaternion_to_matrix(q: jax.Array) -> jax.Array:
     The zero quaternion, which is no rotation, gives the identity with a zero gradient (finite,
     not NaN), so padding or a collapsed network output cannot poison a batch.
     """
-    squared = jnp.sum(q * q, axis=-1, keepdims=True)
-    q = q / jnp.sqrt(jnp.where(squared > 0, squared, 1.0))
+    nonzero = jnp.any(q != 0, axis=-1, keepdims=True)
+    safe = jnp.where(nonzero, q, 1.0)  # no 0 / 0, in the value or the gradient
+    q = jnp.where(nonzero, safe / jnp.linalg.norm(safe, axis=-1, keepdims=True), 0.0)
     w, x, y, z = jnp.moveaxis(q, -1, 0)
     rows = [
         [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
