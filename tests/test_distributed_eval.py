@@ -21,24 +21,43 @@ from mamv2xcalib_jax.readers import load_frames
 
 WORKER = """
 import json, sys
+from typing import NamedTuple
 import jax
 root, tests_dir, process_id, processes, port = sys.argv[1], sys.argv[2], *map(int, sys.argv[3:6])
 if processes > 1:
     jax.config.update("jax_cpu_collectives_implementation", "gloo")
     jax.distributed.initialize(f"localhost:{port}", num_processes=processes, process_id=process_id)
+import flax.linen as nn
+import jax.numpy as jnp
 sys.path.insert(0, tests_dir)
 from conftest import TINY_MODEL
 from mamv2xcalib_jax.devices import data_mesh
 from mamv2xcalib_jax.experiment import experiment_preset
 from mamv2xcalib_jax.inference import CascadeStage, run_cascade
-from mamv2xcalib_jax.models.network import build_model, init_variables
 from mamv2xcalib_jax.pipeline.loader import BatchLoader
 from mamv2xcalib_jax.readers import load_frames
 
+
+class Output(NamedTuple):
+    quaternion: jax.Array
+
+
+class StandIn(nn.Module):
+    # A network that compiles in a second: a rotation from the image and depth statistics, so
+    # that every sample gets its own estimate and each cascade stage depends on the one before.
+    @nn.compact
+    def __call__(self, image, depth, train=False):
+        stats = jnp.concatenate([image.mean((1, 2)), depth.mean((1, 2)), depth.max((1, 2))], -1)
+        dense = nn.Dense(4, kernel_init=nn.initializers.normal(2.0),
+                         bias_init=lambda *_: jnp.array([4.0, 0.0, 0.0, 0.0]))
+        return Output(dense(20.0 * stats))
+
+
 assert jax.process_count() == processes and len(jax.local_devices()) == 1, (jax.process_count(), jax.devices())
-config = experiment_preset("cpu", 1, TINY_MODEL + ["data.batch_size=4", "model.iters_stage1=1"])
+config = experiment_preset("cpu", 1, TINY_MODEL + ["data.batch_size=4"])
 frames = load_frames(root, "test")
-model, variables = build_model(config.model, 1), init_variables(config.model, 1, jax.random.PRNGKey(0))
+model = StandIn()
+variables = model.init(jax.random.key(0), *(jnp.zeros((1, 32, 64, c)) for c in (3, 1)))
 stages = [CascadeStage(label, model, variables, config) for label in ("first", "second")]
 mesh = data_mesh()
 with BatchLoader(frames, config.data, "test", 0, 20.0, pad_to_multiple=mesh.devices.size) as loader:
@@ -99,8 +118,12 @@ def test_two_process_eval_equals_one_process_eval_and_counts_each_sample_once(ti
                 worker.wait()
     outputs = [json.loads(out.read_text().split("RESULT", 1)[1]) for out, _ in logs]
     first, second, single = outputs
+    # The stand-in's estimates differ from sample to sample, and each stage changes them.
+    assert len(set(np.round(single["errors"]["first"]["total"], 4))) == single["frames"]
+    assert not np.allclose(single["errors"]["first"]["total"], single["errors"]["second"]["total"])
     assert first["local_rows"] == second["local_rows"] == 2 and single["local_rows"] == 4
-    assert first["batches"] == single["batches"] >= 2  # a padded last batch, split across the processes
+    # Two batches of 4, the last padded: its 2 real samples on process 0, its padding on process 1.
+    assert first["batches"] == single["batches"] == 2 and single["frames"] == 6
     # Both processes hold the results of all samples, in the one-process order, each sample once.
     assert sorted(single["ids"]) == list(range(single["frames"]))
     for run in (first, second):
