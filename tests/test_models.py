@@ -15,7 +15,7 @@ import pytest
 from mamv2xcalib_jax.cli import main
 from mamv2xcalib_jax.config import override
 from mamv2xcalib_jax.models.config import MambaConfig, ModelConfig, model_preset
-from mamv2xcalib_jax.models.network import build_model, example_inputs, init_variables
+from mamv2xcalib_jax.models.network import build_model, example_inputs, example_intrinsics, init_variables
 from mamv2xcalib_jax.models.summary import abstract_variables, count
 
 TINY = ModelConfig(
@@ -86,7 +86,10 @@ def expected_counts(c: ModelConfig, stage: int) -> dict[str, int]:
     }
     h, w = c.feature_size
     if stage == 1 or c.temporal_residual:
-        counts["stage1_head"] = mlp([2 * h * w, *c.stage1_head_dims, 4])
+        if c.rotation_head != "solver":
+            counts["stage1_head"] = mlp([2 * h * w, *c.stage1_head_dims, 4])
+        if c.rotation_head != "regress":
+            counts["confidence_head"] = conv(3, 3, c.hidden_dim, c.flow_head_dim) + conv(3, 3, c.flow_head_dim, 1)
     if stage == 2:
         counts["temporal_encoder"] = temporal_encoder(c)
         counts["temporal_head"] = mlp([*c.temporal_head_dims, 4])
@@ -122,7 +125,7 @@ def test_paper_counts_match_the_release_without_its_unused_layers():
 
 
 ABLATIONS = [[], ["temporal=timesformer"], ["cost_volume=lccnet3d"], ["iters_stage1=1", "iters_stage2=1"],
-             ["correlation=on_demand"]]
+             ["correlation=on_demand"], ["rotation_head=solver"], ["rotation_head=regress+solver"]]
 
 
 @pytest.mark.parametrize("preset", ["paper", "cpu"])
@@ -150,8 +153,9 @@ def test_output_shapes_and_dtypes(changes):
     for stage in (1, 2):
         model = build_model(config, stage)
         image, depth = example_inputs(config, stage, batch=3)
+        intrinsics = example_intrinsics(config, stage, batch=3)
         variables = abstract_variables(config, stage)
-        out = jax.eval_shape(lambda v, i, d: model.apply(v, i, d), variables, image, depth)
+        out = jax.eval_shape(lambda v, i, d, k: model.apply(v, i, d, intrinsics=k), variables, image, depth, intrinsics)
         iters = config.iters(stage)
         if stage == 1:
             assert out.quaternions.shape == (iters, 3, 4) and out.flows.shape == (iters, 3, h, w, 2)

@@ -53,13 +53,14 @@ def test_update_loop_outputs_the_cumulative_flow_of_each_step():
     coords0 = correlation.coords_grid(1, 4, 8)
     loop = update_loop(**dims, iters=3, unroll=False)
     variables = jax.jit(loop.init)(jax.random.key(5), (net, coords0), context, coords0, pyramid)
-    _, flows = jax.jit(loop.apply)(variables, (net, coords0), context, coords0, pyramid)
-    assert flows.shape == (3, 1, 4, 8, 2)
+    _, (flows, hidden) = jax.jit(loop.apply)(variables, (net, coords0), context, coords0, pyramid)
+    assert flows.shape == (3, 1, 4, 8, 2) and hidden.shape == (3, 1, 4, 8, 8)
     cell = jax.jit(UpdateCell(**dims).apply)
     carry = (net, coords0)
     for step in range(3):  # the same cell stepped by hand
         carry, _ = cell(variables, carry, context, coords0, pyramid)
         np.testing.assert_allclose(flows[step], carry[1] - coords0, rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(hidden[step], carry[0], rtol=1e-5, atol=1e-6)
     assert np.abs(np.diff(flows, axis=0)).max() > 1e-4
 
 

@@ -65,6 +65,11 @@ class ModelConfig:
       gru_unroll: unroll the iteration scan; None = unroll when the backend is CPU (differentiating
         a rolled scan of convolutions is ~18x slower on XLA:CPU).
     Heads:
+      rotation_head: how each GRU iteration's flow becomes a rotation (stage 1, and stage 2's
+        per-frame estimates with ``temporal_residual``): "regress" (the release's fully connected
+        head on the flattened flow), "solver" (the weighted Wahba solver on the flow, the weights
+        from a confidence head on the GRU state; geometry.flow), "regress+solver" (the solver's
+        rotation corrected by the fully connected head's, which starts at the identity).
       stage1_head_dims: hidden sizes of the per-iteration quaternion head (flattened flow in).
       temporal_head_dims: (encoder output, hidden...): the temporal encoder's cls token is mapped to
         ``temporal_head_dims[0]`` (VideoMamba's head) and then through the rest to 4.
@@ -103,6 +108,7 @@ class ModelConfig:
     flow_head_dim: int = 256
     gru_unroll: bool | None = None
 
+    rotation_head: Literal["regress", "solver", "regress+solver"] = "regress"
     stage1_head_dims: tuple[int, ...] = (512, 256)
     temporal_head_dims: tuple[int, ...] = (2048, 512, 256)
     identity_head_init: bool = True
@@ -122,6 +128,7 @@ class ModelConfig:
             "cost_volume": ("4d", "lccnet3d"),
             "correlation": ("materialised", "on_demand"),
             "temporal": ("mamba", "timesformer", "none"),
+            "rotation_head": ("regress", "solver", "regress+solver"),
         }
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:

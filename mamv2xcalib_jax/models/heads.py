@@ -1,4 +1,5 @@
-"""Quaternion regression heads: an MLP with LeakyReLU(0.1) ending in an L2-normalised 4-vector."""
+"""Rotation heads: the quaternion regression MLP (LeakyReLU(0.1), ending in an L2-normalised
+4-vector) and the Wahba solver's rotation of a flow."""
 
 from __future__ import annotations
 
@@ -6,7 +7,8 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
-from mamv2xcalib_jax.geometry.rotations import normalize_quaternion
+from mamv2xcalib_jax.geometry.flow import rotation_from_flow
+from mamv2xcalib_jax.geometry.rotations import normalize_quaternion, quaternion_conjugate
 from mamv2xcalib_jax.models.layers import torch_default_init
 
 
@@ -35,3 +37,14 @@ class QuaternionHead(nn.Module):
             kernel_init=torch_default_init)
         q = nn.Dense(4, name=f"fc{len(self.hidden_dims) + 1}", **last)(x)
         return normalize_quaternion(q, canonical=False)
+
+
+def solver_correction(flow: jax.Array, weights: jax.Array, grid_intrinsics: jax.Array) -> jax.Array:
+    """The network's correction quaternion from a flow by the weighted Wahba solver.
+
+    The flow goes from RGB to depth features, so it is the flow of the perturbation R (applied to the
+    points, ``geometry.flow``); the correction is R^T, the conjugate of the solver's quaternion.
+    Args: flow: [..., h, w, 2]; weights: [..., h, w]; grid_intrinsics: [..., 3, 3] at the flow's grid.
+    Returns: [..., 4] (w, x, y, z), unit, w >= 0.
+    """
+    return quaternion_conjugate(rotation_from_flow(flow, grid_intrinsics, weights).quaternion)

@@ -1,10 +1,11 @@
 """The MamV2XCalib network, both stages, as Flax linen modules.
 
 Stage 1 (one frame): RGB, context and depth encoders (ResNet-18 + FPN, 1/8 resolution), the
-correlation of RGB with depth features, ``iters`` RAFT update steps, and a quaternion head on
-every iteration's cumulative flow. Stage 2 (T frames): the same flow trunk per frame, the
-iterations' flows concatenated along width, a temporal encoder and a quaternion head, one
-rotation per sequence. The shared parts have the same names and structure in both stages
+correlation of RGB with depth features, ``iters`` RAFT update steps, and a rotation head on
+every iteration's cumulative flow (``ModelConfig.rotation_head``: a regressed quaternion, the
+Wahba solver on the flow with learned per-cell weights, or both). Stage 2 (T frames): the same
+flow trunk per frame, the iterations' flows concatenated along width, a temporal encoder and a
+quaternion head, one rotation per sequence. The shared parts have the same names and structure in both stages
 (``rgb_encoder``, ``context_encoder``, ``depth_encoder``, ``update_block``), so stage-1
 parameters drop into a stage-2 tree by name.
 """
@@ -18,12 +19,12 @@ import jax
 import jax.numpy as jnp
 
 from mamv2xcalib_jax import correlation
-from mamv2xcalib_jax.geometry import mean_quaternion, quaternion_multiply
+from mamv2xcalib_jax.geometry import mean_quaternion, normalize_quaternion, quaternion_multiply, scale_intrinsics
 from mamv2xcalib_jax.models.config import ModelConfig
 from mamv2xcalib_jax.models.encoders import ResNetFPN
-from mamv2xcalib_jax.models.heads import QuaternionHead
+from mamv2xcalib_jax.models.heads import QuaternionHead, solver_correction
 from mamv2xcalib_jax.models.temporal import TemporalEncoder
-from mamv2xcalib_jax.models.update import update_loop
+from mamv2xcalib_jax.models.update import ConfidenceHead, update_loop
 
 
 class Stage1Output(NamedTuple):
@@ -42,7 +43,7 @@ def _check_input(name: str, x: jax.Array, shape: tuple[int, ...]) -> None:
 
 
 class _FlowNetwork(nn.Module):
-    """Encoders and the refinement loop shared by both stages (no head)."""
+    """Encoders, the refinement loop and the per-frame rotation head shared by both stages."""
 
     config: ModelConfig
     stage: int
@@ -61,9 +62,24 @@ class _FlowNetwork(nn.Module):
             c.motion_dims, c.hidden_dim, c.flow_head_dim, corr_mode, c.corr_levels, c.corr_radius,
             c.iters(self.stage), c.gru_unroll,
         )
+        if self.has_frame_head:
+            if c.rotation_head != "solver":
+                self.stage1_head = QuaternionHead(c.stage1_head_dims, c.identity_head_init)
+            if c.rotation_head != "regress":
+                self.confidence_head = ConfidenceHead(c.flow_head_dim)
 
-    def flows(self, image: jax.Array, depth: jax.Array, bn_train: bool) -> jax.Array:
-        """image [N, H, W, 3], depth [N, H, W, 1] -> cumulative flows [iters, N, H/8, W/8, 2]."""
+    @property
+    def has_frame_head(self) -> bool:
+        """Whether this network turns single frames' flows into rotations (stage 1, residual stage 2)."""
+        return self.stage == 1 or self.config.temporal_residual
+
+    @property
+    def needs_intrinsics(self) -> bool:
+        return self.has_frame_head and self.config.rotation_head != "regress"
+
+    def refine(self, image: jax.Array, depth: jax.Array, bn_train: bool) -> tuple[jax.Array, jax.Array]:
+        """image [N, H, W, 3], depth [N, H, W, 1] -> (cumulative flows [iters, N, H/8, W/8, 2],
+        GRU states [iters, N, H/8, W/8, hidden])."""
         c = self.config
         if c.rgb_encoder_input_norm is not None:
             mean, std = c.rgb_encoder_input_norm
@@ -83,26 +99,51 @@ class _FlowNetwork(nn.Module):
             # LCCNet-style 3D volume: one level of matching costs around the initial projection,
             # computed once and given unchanged to every iteration.
             corr_source = correlation.on_demand_lookup(fmap1, fmap2, coords0, 1, c.corr_radius)
-        _, flows = self.update_block((net, coords0), context, coords0, corr_source)
-        return flows
+        _, (flows, hidden) = self.update_block((net, coords0), context, coords0, corr_source)
+        return flows, hidden
+
+    def rotations(self, flows: jax.Array, hidden: jax.Array, intrinsics: jax.Array | None) -> jax.Array:
+        """The rotation head (``config.rotation_head``) on each iteration's flow.
+
+        Args: flows: [iters, N, h, w, 2]; hidden: [iters, N, h, w, hidden_dim], the GRU states
+          (for the solver's weights); intrinsics: [N, 3, 3] at the input size (height x width), or
+          None for "regress". Returns: correction quaternions [iters, N, 4] (w, x, y, z), unit.
+        """
+        c = self.config
+        iters, n, h, w = flows.shape[:4]
+        quaternion = None
+        if c.rotation_head != "regress":
+            weights = self.confidence_head(hidden.reshape((iters * n,) + hidden.shape[2:])).reshape(iters, n, h, w)
+            grid_intrinsics = scale_intrinsics(intrinsics, w / c.width, h / c.height)
+            quaternion = solver_correction(flows, weights, grid_intrinsics)
+        if c.rotation_head != "solver":
+            regressed = self.stage1_head(jnp.moveaxis(flows, -1, 2).reshape(iters, n, -1))  # C, H, W order
+            quaternion = regressed if quaternion is None else normalize_quaternion(
+                quaternion_multiply(regressed, quaternion), canonical=False)
+        return quaternion
+
+    def _check_intrinsics(self, intrinsics: jax.Array | None, lead: tuple[int, ...]) -> None:
+        if not self.needs_intrinsics:
+            return
+        shape = "[" + ", ".join(["B", "T"][: len(lead)]) + ", 3, 3]"
+        if intrinsics is None:
+            raise ValueError(f"model.rotation_head={self.config.rotation_head!r} needs intrinsics {shape} "
+                             f"(at the input size)")
+        if intrinsics.shape != lead + (3, 3):
+            raise ValueError(f"intrinsics must be {shape} = {lead + (3, 3)}, got {intrinsics.shape}")
 
 
 class Stage1Network(_FlowNetwork):
     """Single-frame network. See :func:`build_model` for the call signature."""
 
-    def setup(self) -> None:
-        super().setup()
-        self.stage1_head = QuaternionHead(self.config.stage1_head_dims, self.config.identity_head_init)
-
     def __call__(self, image: jax.Array, depth: jax.Array, train: bool = False,
-                 freeze_batch_stats: bool = False) -> Stage1Output:
+                 freeze_batch_stats: bool = False, intrinsics: jax.Array | None = None) -> Stage1Output:
         c = self.config
         _check_input("image", image, (c.height, c.width, 3))
         _check_input("depth", depth, (c.height, c.width, 1))
-        flows = self.flows(image, depth, train and not freeze_batch_stats)
-        iters, batch = flows.shape[:2]
-        flat = jnp.moveaxis(flows, -1, 2).reshape(iters, batch, -1)  # C, H, W order
-        return Stage1Output(quaternions=self.stage1_head(flat), flows=flows)
+        self._check_intrinsics(intrinsics, image.shape[:1])
+        flows, hidden = self.refine(image, depth, train and not freeze_batch_stats)
+        return Stage1Output(quaternions=self.rotations(flows, hidden, intrinsics), flows=flows)
 
 
 class Stage2Network(_FlowNetwork):
@@ -116,28 +157,26 @@ class Stage2Network(_FlowNetwork):
             mamba=c.mamba, heads=c.attention_heads, mlp_ratio=c.mlp_ratio,
         )
         self.temporal_head = QuaternionHead(c.temporal_head_dims[1:], c.identity_head_init)
-        if c.temporal_residual:
-            self.stage1_head = QuaternionHead(c.stage1_head_dims, c.identity_head_init)
 
     def __call__(self, image: jax.Array, depth: jax.Array, train: bool = False,
-                 freeze_batch_stats: bool = False) -> Stage2Output:
+                 freeze_batch_stats: bool = False, intrinsics: jax.Array | None = None) -> Stage2Output:
         c = self.config
         _check_input("image", image, (c.frames, c.height, c.width, 3))
         _check_input("depth", depth, (c.frames, c.height, c.width, 1))
+        self._check_intrinsics(intrinsics, image.shape[:2])
         batch, frames = image.shape[:2]
         fold = lambda x: x.reshape((batch * frames,) + x.shape[2:])  # noqa: E731
-        flows = self.flows(fold(image), fold(depth), train and not freeze_batch_stats)
+        flows, hidden = self.refine(fold(image), fold(depth), train and not freeze_batch_stats)
         iters, _, h, w, _ = flows.shape
-        flows = flows.reshape(iters, batch, frames, h, w, 2)
         # Each frame's iteration flows side by side along width: [B, T, h, iters*w, 2].
-        wide = jnp.transpose(flows, (1, 2, 3, 0, 4, 5)).reshape(batch, frames, h, iters * w, 2)
-        feature = self.temporal_encoder(wide, train)
+        wide = jnp.transpose(flows.reshape(iters, batch, frames, h, w, 2), (1, 2, 3, 0, 4, 5))
+        feature = self.temporal_encoder(wide.reshape(batch, frames, h, iters * w, 2), train)
         quaternion = self.temporal_head(feature)
         if c.temporal_residual:
-            last = jnp.moveaxis(flows[-1], -1, 2).reshape(batch, frames, -1)  # C, H, W order
-            fused = mean_quaternion(self.stage1_head(last), axis=1)  # [B, T, 4] -> [B, 4]
+            per_frame = self.rotations(flows[-1:], hidden[-1:], None if intrinsics is None else fold(intrinsics))[0]
+            fused = mean_quaternion(per_frame.reshape(batch, frames, 4), axis=1)  # [B, T, 4] -> [B, 4]
             quaternion = quaternion_multiply(quaternion, fused)
-        return Stage2Output(quaternion=quaternion, flows=flows)
+        return Stage2Output(quaternion=quaternion, flows=flows.reshape(iters, batch, frames, h, w, 2))
 
 
 def build_model(config: ModelConfig, stage: int) -> nn.Module:
@@ -147,7 +186,9 @@ def build_model(config: ModelConfig, stage: int) -> nn.Module:
     mutable=["batch_stats"] if train else False, rngs={"dropout": key})`` -> :class:`Stage1Output`.
     Stage 2: image [B,T,H,W,3], depth [B,T,H,W,1] -> :class:`Stage2Output`.
     ``freeze_batch_stats=True`` (with train=True) keeps BatchNorm on its running statistics,
-    for the frozen phase of stage 2.
+    for the frozen phase of stage 2. ``intrinsics=`` [B,(T,)3,3], the camera matrix at the input
+    size, is required when ``config.rotation_head`` uses the solver (stage 1, or stage 2 with
+    ``temporal_residual``) and ignored otherwise.
     """
     if stage == 1:
         return Stage1Network(config, 1)
@@ -165,6 +206,13 @@ def example_inputs(config: ModelConfig, stage: int, batch: int = 1) -> tuple[jax
             jnp.zeros(lead + (config.height, config.width, 1), jnp.float32))
 
 
+def example_intrinsics(config: ModelConfig, stage: int, batch: int = 1) -> jax.Array:
+    """A pinhole camera matrix at the input size (focal length = width, centred), [B,(T,)3,3]."""
+    lead = (batch,) if stage == 1 else (batch, config.frames)
+    K = jnp.array([[config.width, 0.0, config.width / 2], [0.0, config.width, config.height / 2], [0.0, 0.0, 1.0]])
+    return jnp.broadcast_to(K, lead + (3, 3))
+
+
 def init_variables(config: ModelConfig, stage: int, key: jax.Array) -> dict:
     """``{"params": ..., "batch_stats": ...}`` of the stage-``stage`` network, initialised from ``key``.
 
@@ -175,5 +223,7 @@ def init_variables(config: ModelConfig, stage: int, key: jax.Array) -> dict:
     image, depth = example_inputs(config, stage)
     rbg = jax.random.wrap_key_data(jax.random.bits(key, (4,), jnp.uint32), impl="rbg")
     params_key, dropout_key = jax.random.split(rbg)
-    init = jax.jit(lambda k1, k2: model.init({"params": k1, "dropout": k2}, image, depth, train=False))
+    intrinsics = example_intrinsics(config, stage)
+    init = jax.jit(lambda k1, k2: model.init({"params": k1, "dropout": k2}, image, depth, train=False,
+                                             intrinsics=intrinsics))
     return dict(init(params_key, dropout_key))

@@ -65,12 +65,26 @@ class FlowHead(nn.Module):
         return _conv(2, (3, 3), "conv2")(nn.relu(_conv(self.hidden, (3, 3), "conv1")(x)))
 
 
+class ConfidenceHead(nn.Module):
+    """The flow head's shape ending in one sigmoid channel: [B,h,w,hidden] -> weights [B,h,w] in (0, 1).
+
+    The per-cell weight of the Wahba solver that turns a flow into a rotation.
+    """
+
+    hidden: int = 256
+
+    @nn.compact
+    def __call__(self, x: jax.Array) -> jax.Array:
+        return nn.sigmoid(_conv(1, (3, 3), "conv2")(nn.relu(_conv(self.hidden, (3, 3), "conv1")(x))))[..., 0]
+
+
 class UpdateCell(nn.Module):
     """One refinement iteration (scanned). Carry (net [B,h,w,hidden], coords1 [B,h,w,2]).
 
     ``corr_source`` is what the correlation mode needs: ``pyramid`` (list of volumes),
     ``on_demand`` (fmap1, fmap2) or ``static`` (a fixed [B,h,w,C] cost volume).
-    Returns the new carry and the cumulative flow coords1 - coords0 [B,h,w,2].
+    Returns the new carry and (the cumulative flow coords1 - coords0 [B,h,w,2], the new hidden
+    state net [B,h,w,hidden]).
     """
 
     motion_dims: tuple[int, ...]
@@ -95,7 +109,7 @@ class UpdateCell(nn.Module):
         motion = MotionEncoder(self.motion_dims, name="motion_encoder")(flow, corr)
         net = SepConvGRU(self.hidden_dim, name="gru")(net, jnp.concatenate([context, motion], axis=-1))
         coords1 = coords1 + FlowHead(self.flow_head_dim, name="flow_head")(net)
-        return (net, coords1), coords1 - coords0
+        return (net, coords1), (coords1 - coords0, net)
 
 
 def update_loop(
@@ -112,8 +126,9 @@ def update_loop(
     """The ``iters``-step refinement: an :class:`UpdateCell` scanned with broadcast parameters.
 
     Call the result with ``((net, coords0), context, coords0, corr_source)``; it returns
-    ``((net, coords1), flows)`` with flows [iters, B, h, w, 2], the cumulative flow of each
-    iteration. ``unroll`` None unrolls on the CPU backend (see ModelConfig.gru_unroll); the loop
+    ``((net, coords1), (flows, hidden))`` with flows [iters, B, h, w, 2], the cumulative flow of
+    each iteration, and hidden [iters, B, h, w, hidden_dim], the GRU state it came from (unused
+    outputs are pruned under jit). ``unroll`` None unrolls on the CPU backend (see ModelConfig.gru_unroll); the loop
     is traced once either way.
     """
     if unroll is None:
