@@ -35,6 +35,9 @@ class TrainConfig:
     unfreeze_batch_stats (stage 2): whether BatchNorm statistics update again after the unfreeze
       (False keeps the stage-1 statistics for the whole run).
     gamma, rotation_weight, point_weight: the losses' weights.
+    flow_weight: weight of RAFT's flow loss, every iteration's flow against the flow the
+      perturbation induces on the feature grid (geometry.rotation_flow), iteration-weighted by
+      gamma like the rotation loss; 0 (the default) leaves it out. With any rotation head.
     stage1_checkpoint (stage 2): the stage-1 run folder to start from (default: the stage-1 run of
       the same range beside this one).
     init_from (stage 1): a stage-1 run folder whose weights initialise this run, e.g. the 20 deg
@@ -62,6 +65,7 @@ class TrainConfig:
     gamma: float = 0.8
     rotation_weight: float = 0.9
     point_weight: float = 0.1
+    flow_weight: float = 0.0
     checkpoint_every: int = 500
     keep_checkpoints: int = 3
     eval_every: int = 0
@@ -77,6 +81,8 @@ class TrainConfig:
             raise ValueError(f"train.schedule must be constant, halving or cosine, got {self.schedule!r}")
         if self.max_deg <= 0:
             raise ValueError(f"train.max_deg must be positive, got {self.max_deg}")
+        if self.flow_weight < 0:
+            raise ValueError(f"train.flow_weight must be >= 0, got {self.flow_weight}")
 
 
 @dataclasses.dataclass(frozen=True)

@@ -103,11 +103,11 @@ def _predictor(model: nn.Module, config: ExperimentConfig, fusion: str | None):
     def predict(variables: dict, batch: dict, rotation: jax.Array) -> jax.Array:
         image, depth = network_inputs(batch, rotation, config)
         if fusion is None:
-            output = model.apply(variables, image, depth, train=False)
+            output = model.apply(variables, image, depth, train=False, intrinsics=batch["intrinsics"])
             return quaternion_to_matrix(final_prediction(output))
         batch_size, frames = image.shape[:2]
         fold = lambda x: x.reshape((batch_size * frames,) + x.shape[2:])  # noqa: E731
-        output = model.apply(variables, fold(image), fold(depth), train=False)
+        output = model.apply(variables, fold(image), fold(depth), train=False, intrinsics=fold(batch["intrinsics"]))
         per_frame = final_prediction(output).reshape(batch_size, frames, 4)
         fused = per_frame[:, -1] if fusion == "last" else mean_quaternion(per_frame, axis=1)
         return quaternion_to_matrix(fused)

@@ -91,10 +91,29 @@ def sequence_loss(
       mask: optional [B, N]; sample_weights: optional [B] (0 for padding samples).
     Returns: scalar.
     """
-    iterations = predictions.shape[0]
     per_sample = jax.vmap(lambda q: calibration_loss(target, q, points, mask, rotation_weight, point_weight))(
         predictions
     )  # [iters, B]
-    per_iteration = masked_mean(per_sample, sample_weights)
+    return _iteration_weighted_sum(masked_mean(per_sample, sample_weights), gamma)
+
+
+def _iteration_weighted_sum(per_iteration: jax.Array, gamma: float) -> jax.Array:
+    """sum_i gamma^(N-1-i) per_iteration[i] (RAFT's weights: the last iteration counts most). [N] -> []."""
+    iterations = per_iteration.shape[0]
     weights = gamma ** jnp.arange(iterations - 1, -1, -1, dtype=per_iteration.dtype)
     return jnp.sum(weights * per_iteration)
+
+
+def flow_sequence_loss(
+    flows: jax.Array, target: jax.Array, gamma: float = 0.8, sample_weights: jax.Array | None = None
+) -> jax.Array:
+    """RAFT's flow loss: sum over iterations, weights gamma^(N-1-i), of the batch-mean L1 flow error
+    (mean over cells and both components).
+
+    Args: flows: [iters, B, ..., h, w, 2]; target: [B, ..., h, w, 2], e.g. geometry.rotation_flow of
+      the perturbation; sample_weights: optional [B] (0 for padding samples). Returns: scalar.
+    """
+    if flows.shape[1:] != target.shape:
+        raise ValueError(f"flows [iters, *target.shape] needed, got flows {flows.shape} and target {target.shape}")
+    per_sample = jnp.mean(jnp.abs(flows - target).reshape(flows.shape[:2] + (-1,)), axis=-1)  # [iters, B]
+    return _iteration_weighted_sum(masked_mean(per_sample, sample_weights), gamma)

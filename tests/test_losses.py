@@ -7,7 +7,13 @@ import pytest
 from jax.test_util import check_grads
 
 from mamv2xcalib_jax import geometry as g
-from mamv2xcalib_jax.losses import calibration_loss, point_cloud_loss, quaternion_angle, sequence_loss
+from mamv2xcalib_jax.losses import (
+    calibration_loss,
+    flow_sequence_loss,
+    point_cloud_loss,
+    quaternion_angle,
+    sequence_loss,
+)
 
 
 def unit(q):
@@ -82,6 +88,26 @@ def test_sequence_loss_weights_iterations_geometrically():
     padded_target = jnp.concatenate([target, target[:1] * 0 + jnp.array([0.0, 1, 0, 0])], axis=0)
     weighted = sequence_loss(padded_pred, padded_target, sample_weights=jnp.array([1.0, 1.0, 0.0]))
     np.testing.assert_allclose(float(weighted), expected, rtol=1e-5)
+
+
+def test_flow_sequence_loss_is_the_gamma_weighted_mean_absolute_error_of_real_samples():
+    rng = np.random.default_rng(5)
+    flows = rng.normal(size=(3, 2, 4, 5, 2)).astype(np.float32)  # [iters, B, h, w, 2]
+    target = rng.normal(size=(2, 4, 5, 2)).astype(np.float32)
+    expected = 0.0
+    for i in range(3):
+        per_sample = [np.mean([abs(flows[i, b, r, c, k] - target[b, r, c, k])
+                               for r in range(4) for c in range(5) for k in range(2)]) for b in range(2)]
+        expected += 0.7 ** (2 - i) * np.mean(per_sample)
+    got = jax.jit(flow_sequence_loss, static_argnames="gamma")(flows, target, gamma=0.7)
+    np.testing.assert_allclose(float(got), expected, rtol=1e-5)
+    padded = flow_sequence_loss(np.concatenate([flows, flows[:, :1] + 9.0], axis=1),
+                                np.concatenate([target, target[:1]]), 0.7, jnp.array([1.0, 1.0, 0.0]))
+    np.testing.assert_allclose(float(padded), expected, rtol=1e-5)
+    # A stage-2 flow stack [iters, B, T, h, w, 2] against [B, T, h, w, 2].
+    assert flow_sequence_loss(flows[:, :, None], target[:, None]).shape == ()
+    with pytest.raises(ValueError, match="flows"):
+        flow_sequence_loss(flows, target[:1])
 
 
 def test_losses_vmap_over_a_batch():

@@ -12,7 +12,7 @@ import pytest
 
 from mamv2xcalib_jax import geometry as g
 from mamv2xcalib_jax.models.config import model_preset
-from mamv2xcalib_jax.models.info import abstract_variables, count
+from mamv2xcalib_jax.models.summary import abstract_variables, count
 from mamv2xcalib_jax.models.network import build_model, example_inputs, example_intrinsics, init_variables
 from tests.test_models import TINY
 

@@ -265,6 +265,7 @@ class Trainer:
                             "loss": float(np.mean([v["loss"] for v in values])),
                             "error_deg": float(np.mean([v["error_deg"] for v in values])),
                             "grad_norm": float(np.mean([v["grad_norm"] for v in values])),
+                            "flow_error": float(np.mean([v["flow_error"] for v in values])),
                             "lr": float(schedule(step - phase_start)),
                             "steps_per_sec": len(values) / max(now - tick, 1e-9),
                             "skipped_steps": int(state.skipped_steps),

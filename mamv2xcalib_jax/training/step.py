@@ -10,8 +10,16 @@ import jax.numpy as jnp
 import optax
 
 from mamv2xcalib_jax.experiment import ExperimentConfig
+from mamv2xcalib_jax.geometry import rotation_flow, scale_intrinsics
 from mamv2xcalib_jax.inference import Batch, final_prediction, network_inputs
-from mamv2xcalib_jax.losses import calibration_loss, masked_mean, quaternion_angle, sequence_loss
+from mamv2xcalib_jax.losses import (
+    calibration_loss,
+    flow_sequence_loss,
+    masked_mean,
+    quaternion_angle,
+    safe_norm,
+    sequence_loss,
+)
 from mamv2xcalib_jax.training.state import TrainState
 
 
@@ -22,12 +30,27 @@ def _loss_points(batch: Batch) -> tuple[jax.Array, jax.Array]:
     return points.reshape(batch_size, -1, 3), mask.reshape(batch_size, -1)
 
 
+def target_flow(batch: Batch, config: ExperimentConfig) -> jax.Array:
+    """The flow the batch's perturbation induces on the network's feature grid, every cell's.
+
+    Args: batch: "rotation" [B, 3, 3] (of the camera-frame points), "intrinsics" [B,(T,)3,3] at the
+      input size. Returns: [B,(T,)h,w,2], the network's flow convention (geometry.flow).
+    """
+    h, w = config.model.feature_size
+    intrinsics = batch["intrinsics"]
+    grid_intrinsics = scale_intrinsics(intrinsics, w / config.model.width, h / config.model.height)
+    rotation = batch["rotation"].reshape(batch["rotation"].shape[:1] + (1,) * (intrinsics.ndim - 3) + (3, 3))
+    return rotation_flow(rotation, grid_intrinsics, h, w)
+
+
 def make_train_step(model: nn.Module, config: ExperimentConfig, optimizer: optax.GradientTransformation,
                     freeze_batch_stats: bool = False) -> Callable[[TrainState, Batch], tuple[TrainState, dict]]:
     """A jitted ``step(state, batch) -> (state, measurements)`` with the state donated.
 
     A step whose loss or gradients are not finite leaves parameters, statistics and optimiser
-    state unchanged and increments ``skipped_steps``.
+    state unchanged and increments ``skipped_steps``. The measurements: loss, grad_norm, error_deg
+    (of the final rotation), flow_error (mean endpoint error, in cells, of the last iteration's
+    flow against :func:`target_flow`) and finite.
     """
     train = config.train
 
@@ -35,7 +58,8 @@ def make_train_step(model: nn.Module, config: ExperimentConfig, optimizer: optax
         image, depth = network_inputs(batch, batch["rotation"], config)
         variables = {"params": {**state.frozen, **trainable}, "batch_stats": state.batch_stats}
         output, updates = model.apply(variables, image, depth, train=True, freeze_batch_stats=freeze_batch_stats,
-                                      mutable=["batch_stats"], rngs={"dropout": dropout_key})
+                                      intrinsics=batch["intrinsics"], mutable=["batch_stats"],
+                                      rngs={"dropout": dropout_key})
         points, mask = _loss_points(batch)
         weights = batch["sample_mask"]
         if hasattr(output, "quaternions"):
@@ -45,11 +69,14 @@ def make_train_step(model: nn.Module, config: ExperimentConfig, optimizer: optax
             per_sample = calibration_loss(batch["target"], output.quaternion, points, mask,
                                           train.rotation_weight, train.point_weight)
             loss = masked_mean(per_sample, weights)
-        return loss, (output, updates.get("batch_stats", state.batch_stats))
+        flow_target = target_flow(batch, config)
+        if train.flow_weight:
+            loss = loss + train.flow_weight * flow_sequence_loss(output.flows, flow_target, train.gamma, weights)
+        return loss, (output, flow_target, updates.get("batch_stats", state.batch_stats))
 
     def step(state: TrainState, batch: Batch) -> tuple[TrainState, dict]:
         dropout_key, next_rng = jax.random.split(state.rng)
-        (loss, (output, batch_stats)), grads = jax.value_and_grad(loss_fn, has_aux=True)(
+        (loss, (output, flow_target, batch_stats)), grads = jax.value_and_grad(loss_fn, has_aux=True)(
             state.trainable, state, batch, dropout_key)
         grad_norm = optax.tree.norm(grads)
         finite = jnp.isfinite(loss) & jnp.isfinite(grad_norm)
@@ -67,11 +94,13 @@ def make_train_step(model: nn.Module, config: ExperimentConfig, optimizer: optax
             skipped_steps=state.skipped_steps + (~finite).astype(jnp.int32),
         )
         error = jnp.rad2deg(quaternion_angle(final_prediction(output), batch["target"]))
+        endpoint_error = safe_norm(output.flows[-1] - flow_target)  # [B, (T,) h, w]
         weights = batch["sample_mask"]
         measurements = {
             "loss": loss,
             "grad_norm": grad_norm,
             "error_deg": masked_mean(error, weights),
+            "flow_error": masked_mean(jnp.mean(endpoint_error.reshape(endpoint_error.shape[0], -1), axis=-1), weights),
             "finite": finite,
         }
         return new_state, measurements
