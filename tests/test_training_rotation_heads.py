@@ -4,10 +4,12 @@ moves the projected points; a real train step runs with each head."""
 from __future__ import annotations
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
 from mamv2xcalib_jax import geometry as g
+from mamv2xcalib_jax.experiment import experiment_preset
 from mamv2xcalib_jax.models.network import build_model, init_variables
 from mamv2xcalib_jax.training import loop
 from mamv2xcalib_jax.training.optimizer import learning_rate_schedule, make_optimizer
@@ -65,3 +67,25 @@ def test_a_train_step_runs_with_each_head_and_the_flow_loss(tiny_benchmark, head
     assert not leaves_equal(state.trainable, initial.trainable)
     if stage == 1:
         assert losses[-1] < losses[0], losses
+
+
+def test_the_paper_preset_train_step_builds_with_the_solver_heads_and_the_flow_loss():
+    config = experiment_preset("paper", 1, ["model.rotation_head=regress+solver", "train.flow_weight=1.0"])
+    c, batch_size = config.data, 2
+    batch = {
+        "image": jax.ShapeDtypeStruct((batch_size, c.height, c.width, 3), jnp.float32),
+        "points": jax.ShapeDtypeStruct((batch_size, c.max_points, 3), jnp.float32),
+        "point_mask": jax.ShapeDtypeStruct((batch_size, c.max_points), jnp.bool_),
+        "intrinsics": jax.ShapeDtypeStruct((batch_size, 3, 3), jnp.float32),
+        "rotation": jax.ShapeDtypeStruct((batch_size, 3, 3), jnp.float32),
+        "target": jax.ShapeDtypeStruct((batch_size, 4), jnp.float32),
+        "sample_mask": jax.ShapeDtypeStruct((batch_size,), jnp.float32),
+    }
+    optimizer = make_optimizer(config.train, learning_rate_schedule(config.train, 1e-4, 10, 100))
+    state = jax.eval_shape(lambda key: create_train_state(init_variables(config.model, 1, key), optimizer, key),
+                           jax.random.PRNGKey(0))
+    step = make_train_step(build_model(config.model, 1), config, optimizer)
+    new_state, measurements = jax.eval_shape(step, state, batch)  # traces the whole step: no compile, no memory
+    assert jax.tree.map(lambda x: x.shape, new_state.trainable) == jax.tree.map(lambda x: x.shape, state.trainable)
+    assert "confidence_head" in state.trainable and "stage1_head" in state.trainable
+    assert measurements["flow_error"].shape == ()
