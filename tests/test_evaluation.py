@@ -30,7 +30,7 @@ class FixedCorrection(nn.Module):
 
     quaternion: tuple[float, float, float, float]
 
-    def __call__(self, image, depth, train=False):
+    def __call__(self, image, depth, train=False, intrinsics=None):
         q = jnp.broadcast_to(jnp.asarray(self.quaternion, jnp.float32), (1, image.shape[0], 4))
         return _Output(quaternions=q)
 

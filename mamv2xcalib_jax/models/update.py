@@ -127,9 +127,9 @@ def update_loop(
 
     Call the result with ``((net, coords0), context, coords0, corr_source)``; it returns
     ``((net, coords1), (flows, hidden))`` with flows [iters, B, h, w, 2], the cumulative flow of
-    each iteration, and hidden [iters, B, h, w, hidden_dim], the GRU state it came from (unused
-    outputs are pruned under jit). ``unroll`` None unrolls on the CPU backend (see ModelConfig.gru_unroll); the loop
-    is traced once either way.
+    each iteration, and hidden [iters, B, h, w, hidden_dim], the GRU state it came from (for the
+    solver's confidence head). ``unroll`` None unrolls on the CPU backend (see
+    ModelConfig.gru_unroll); the loop is traced once either way.
     """
     if unroll is None:
         unroll = jax.default_backend() == "cpu"
