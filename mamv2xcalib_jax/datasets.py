@@ -3,25 +3,40 @@ generated once into a cache folder and reused while its ``benchmark.json`` match
 
 from __future__ import annotations
 
+import hashlib
+import json
+import os
 from pathlib import Path
 
 from mamv2xcalib_jax.readers import DataError, FrameRecord, load_frames
-from mamv2xcalib_jax.synthetic.writer import GENERATOR_VERSION, BenchmarkConfig, generate, is_complete
+from mamv2xcalib_jax.synthetic.config import BenchmarkConfig, benchmark_preset
+from mamv2xcalib_jax.synthetic.writer import GENERATOR_VERSION, config_record, generate, is_complete
 
-# The default benchmark of `make train-stage1`: many short drives through different intersections
-# (scene diversity is what the models generalise from; 8 frames still make consecutive sequences),
-# rendered at 480x272 (the cpu network sees 64x128 anyway), so that it generates in a few minutes.
-DEFAULT_BENCHMARK = BenchmarkConfig(scenes=80, frames_per_scene=8, seed=0, width=480, height=272)
+# The default benchmark of `make train-stage1` (see synthetic.config); `--benchmark NAME` picks
+# another named one.
+DEFAULT_BENCHMARK = benchmark_preset("v1")
+_NAMED_FIELDS = ("seed", "scenes", "frames_per_scene", "width", "height")
+
+
+def _unnamed_settings(config: BenchmarkConfig) -> dict:
+    record = config_record(config)["config"]
+    return {k: v for k, v in record.items() if k not in _NAMED_FIELDS}
 
 
 def default_benchmark_dir(cache_dir: Path, config: BenchmarkConfig = DEFAULT_BENCHMARK) -> Path:
-    return Path(cache_dir) / (f"synthetic_v{GENERATOR_VERSION}_seed{config.seed}_{config.scenes}x"
-                              f"{config.frames_per_scene}_{config.width}x{config.height}")
+    """The cache folder of a generated benchmark: named by version, seed, counts and size, plus a
+    digest of every other setting where they differ from v1's (so v1's folder keeps its name)."""
+    name = f"synthetic_v{GENERATOR_VERSION}_seed{config.seed}_{config.scenes}x{config.frames_per_scene}_{config.width}x{config.height}"
+    settings = _unnamed_settings(config)
+    if settings != _unnamed_settings(DEFAULT_BENCHMARK):
+        name += "_" + hashlib.sha256(json.dumps(settings, sort_keys=True).encode()).hexdigest()[:10]
+    return Path(cache_dir) / name
 
 
 def resolve_data_root(data: Path | None, cache_dir: Path, progress: bool = True,
-                      benchmark: BenchmarkConfig = DEFAULT_BENCHMARK) -> Path:
-    """``data`` if given (it must exist), else the cached default benchmark, generated if missing."""
+                      benchmark: BenchmarkConfig = DEFAULT_BENCHMARK, workers: int | None = None) -> Path:
+    """``data`` if given (it must exist), else the cached synthetic ``benchmark``, generated if
+    missing (in ``workers`` processes; default: one per CPU core)."""
     if data is not None:
         if not Path(data).exists():
             raise FileNotFoundError(f"data folder {data} does not exist")
@@ -29,7 +44,7 @@ def resolve_data_root(data: Path | None, cache_dir: Path, progress: bool = True,
     root = default_benchmark_dir(cache_dir, benchmark)
     if not is_complete(root, benchmark):
         print(f"generating the synthetic V2X benchmark into {root} (once; it is cached)")
-        summary = generate(root, benchmark, progress=progress)
+        summary = generate(root, benchmark, progress=progress, workers=workers or os.cpu_count() or 1)
         print(f"generated {summary.frames} frames in {summary.seconds:.0f} s "
               f"({summary.points_per_frame:.0f} points per frame, splits {summary.splits})")
     return root

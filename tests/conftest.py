@@ -5,8 +5,9 @@ from __future__ import annotations
 import jax
 import pytest
 
+from mamv2xcalib_jax.synthetic.config import BenchmarkConfig
 from mamv2xcalib_jax.synthetic.lidar import LidarConfig
-from mamv2xcalib_jax.synthetic.writer import BenchmarkConfig, generate
+from mamv2xcalib_jax.synthetic.writer import generate
 
 # 3 scenes (train / val / test) x 6 frames, 96x160 images, a sparse 16-beam LiDAR.
 TINY_BENCHMARK = BenchmarkConfig(scenes=3, frames_per_scene=6, seed=0, width=160, height=96,

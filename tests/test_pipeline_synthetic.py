@@ -11,8 +11,9 @@ from mamv2xcalib_jax.geometry import perturbed_depth
 from mamv2xcalib_jax.pipeline import BatchLoader, DataConfig
 from mamv2xcalib_jax.pipeline.perturbations import perturbation_file_path
 from mamv2xcalib_jax.readers import load_frames
+from mamv2xcalib_jax.synthetic.config import BenchmarkConfig
 from mamv2xcalib_jax.synthetic.lidar import LidarConfig
-from mamv2xcalib_jax.synthetic.writer import BenchmarkConfig, generate
+from mamv2xcalib_jax.synthetic.writer import generate
 
 # Stored images 96x160, network 48x80: network pixel (r, c) covers stored pixels 2r..2r+1, 2c..2c+1.
 BENCHMARK = BenchmarkConfig(

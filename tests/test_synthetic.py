@@ -12,10 +12,11 @@ from mamv2xcalib_jax import cli
 from mamv2xcalib_jax.readers import read_point_cloud
 from mamv2xcalib_jax.readers.v2x_seq import read_v2x_seq
 from mamv2xcalib_jax.synthetic import scene as sc
+from mamv2xcalib_jax.synthetic.config import BenchmarkConfig
 from mamv2xcalib_jax.synthetic.lidar import LidarConfig, scan
 from mamv2xcalib_jax.synthetic.raycast import concatenate, intersect
 from mamv2xcalib_jax.synthetic.render import prepare_view, render
-from mamv2xcalib_jax.synthetic.writer import BenchmarkConfig, benchmark_scene, is_complete
+from mamv2xcalib_jax.synthetic.writer import benchmark_scene, is_complete
 
 HEIGHT, WIDTH = 96, 160
 ARGS = ["--scenes", "3", "--frames-per-scene", "3", "--seed", "7", "--width", str(WIDTH), "--height", str(HEIGHT),

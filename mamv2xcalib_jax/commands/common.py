@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 
 from mamv2xcalib_jax.experiment import PRESET_NAMES
+from mamv2xcalib_jax.synthetic.config import BENCHMARK_PRESETS
 
 
 def add_common_arguments(parser: argparse.ArgumentParser) -> None:
@@ -23,6 +24,10 @@ def add_common_arguments(parser: argparse.ArgumentParser) -> None:
                         help="a V2X-Seq, TUMTraf-V2X or frame folder; default: the cached synthetic benchmark")
     parser.add_argument("--cache-dir", type=Path, default=Path("data_cache"),
                         help="where the default synthetic benchmark is generated and cached")
+    parser.add_argument("--benchmark", default="v1", choices=sorted(BENCHMARK_PRESETS),
+                        help="without --data: the named synthetic benchmark (generated once into --cache-dir)")
+    parser.add_argument("--benchmark-set", nargs="*", default=[], metavar="FIELD=VALUE",
+                        help="without --data: benchmark overrides, e.g. scenes=320 domain.fog_fraction=0.3")
     parser.add_argument("--run-dir", type=Path, default=Path("runs/cpu"), help="folder of the run's models")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
 
@@ -42,6 +47,16 @@ def config_from_args(args: argparse.Namespace, stage: int):
     if args.config is not None:
         return experiment_from_file(args.config, overrides)
     return experiment_preset(args.preset, stage, overrides)
+
+
+def benchmark_from_args(args: argparse.Namespace):
+    """The synthetic benchmark that --benchmark and --benchmark-set name (used without --data)."""
+    from mamv2xcalib_jax.config import override
+    from mamv2xcalib_jax.synthetic.config import benchmark_preset
+
+    if args.data is not None and (args.benchmark != "v1" or args.benchmark_set):
+        raise ValueError("--benchmark and --benchmark-set choose the synthetic benchmark; they do not apply with --data")
+    return override(benchmark_preset(args.benchmark), args.benchmark_set)
 
 
 def configure_logging() -> None:

@@ -49,7 +49,7 @@ def run(args: argparse.Namespace) -> int:
     from mamv2xcalib_jax.evaluation.pictures import draw_reprojections
     from mamv2xcalib_jax.evaluation.sample_table import sample_distances, write_sample_errors
     from mamv2xcalib_jax.metrics import format_table, summarize
-    from mamv2xcalib_jax.commands.common import config_from_args, configure_logging, peak_memory_gb
+    from mamv2xcalib_jax.commands.common import benchmark_from_args, config_from_args, configure_logging, peak_memory_gb
     from mamv2xcalib_jax.datasets import load_split_frames, resolve_data_root
 
     configure_logging()
@@ -63,7 +63,7 @@ def run(args: argparse.Namespace) -> int:
     if not cascades:
         print(f"no trained models under {args.run_dir}: run `make train-stage1` first", file=sys.stderr)
         return 2
-    root = resolve_data_root(args.data, args.cache_dir, progress=not args.no_progress)
+    root = resolve_data_root(args.data, args.cache_dir, progress=not args.no_progress, benchmark=benchmark_from_args(args))
     mesh = data_mesh()
     out_dir = args.run_dir / "eval" / args.split
     out_dir.mkdir(parents=True, exist_ok=True)

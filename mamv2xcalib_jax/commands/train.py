@@ -6,7 +6,13 @@ import argparse
 import json
 from pathlib import Path
 
-from mamv2xcalib_jax.commands.common import add_common_arguments, config_from_args, configure_logging, peak_memory_gb
+from mamv2xcalib_jax.commands.common import (
+    add_common_arguments,
+    benchmark_from_args,
+    config_from_args,
+    configure_logging,
+    peak_memory_gb,
+)
 
 HELP = "train the stage-1 (single frame) or stage-2 (temporal) network for one noise range"
 
@@ -32,7 +38,7 @@ def run(args: argparse.Namespace) -> int:
 
     initialize_distributed()
     config = config_from_args(args, args.stage)
-    root = resolve_data_root(args.data, args.cache_dir, progress=not args.no_progress)
+    root = resolve_data_root(args.data, args.cache_dir, progress=not args.no_progress, benchmark=benchmark_from_args(args))
     train_frames = load_split_frames(root, "train")
     val_frames = [] if args.no_validation else load_split_frames(root, "val")
     trainer = Trainer(config, args.run_dir, train_frames, val_frames, root, progress=not args.no_progress)

@@ -9,6 +9,7 @@ the ground point at the centre of the roadside camera's view at the middle frame
 from __future__ import annotations
 
 import dataclasses
+from typing import NamedTuple
 
 import numpy as np
 
@@ -22,6 +23,47 @@ SHOULDER = 2.5  # parking strip beside the kerb
 SIDEWALK = 4.0
 KERB_HEIGHT = 0.15
 FRAME_PERIOD = 0.1  # seconds: a 10 Hz LiDAR
+EGO_HEIGHT = 1.55  # roof of the ego vehicle's box car; a roof camera sits above it
+
+
+class Conditions(NamedTuple):
+    """What the light and the air do: the renderer's and the LiDAR's photometric parameters.
+
+    ``day_conditions`` and ``night_conditions`` are the v1 benchmark's; the domain randomisation
+    (synthetic.domain) draws others. sun [3]: direct sunlight radiance (unused at night); ambient
+    [3]: sky (day) or base (night, street lights added) ambient light; sky_horizon, sky_zenith
+    [3]: background colours; haze_distance: metres, haze = exp(-distance / haze_distance);
+    exposure: linear gain; noise_scale: multiplies the sensor's read and shot noise; glare:
+    strength of the veiling glare around the sun (0: none); rain: rain intensity in [0, 1] (image
+    streaks, LiDAR clutter and loss); fog_visibility: metres (inf: clear air; the LiDAR loses
+    returns beyond it); surface_tint [3]: multiplies the albedo of the road and the pavements.
+    """
+
+    sun: np.ndarray
+    ambient: np.ndarray
+    sky_horizon: np.ndarray
+    sky_zenith: np.ndarray
+    haze_distance: float
+    exposure: float
+    noise_scale: float = 1.0
+    glare: float = 0.0
+    rain: float = 0.0
+    fog_visibility: float = float("inf")
+    surface_tint: np.ndarray = np.ones(3)
+
+
+def day_conditions() -> Conditions:
+    """The v1 daylight: white sun, blue sky, 700 m haze."""
+    return Conditions(sun=np.array([1.0, 0.95, 0.85]) * 2.2, ambient=np.array([0.42, 0.5, 0.62]),
+                      sky_horizon=np.array([0.8, 0.85, 0.92]), sky_zenith=np.array([0.25, 0.45, 0.85]),
+                      haze_distance=700.0, exposure=1.0)
+
+
+def night_conditions() -> Conditions:
+    """The v1 night: no sun, a faint base light (street lights are added by the renderer)."""
+    return Conditions(sun=np.zeros(3), ambient=np.array([0.012, 0.014, 0.022]),
+                      sky_horizon=np.array([0.05, 0.04, 0.035]), sky_zenith=np.array([0.004, 0.005, 0.012]),
+                      haze_distance=350.0, exposure=1.4)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -57,7 +99,13 @@ class Drive:
 @dataclasses.dataclass(frozen=True)
 class Scene:
     """One intersection with its sensors. Times are scene seconds; frame k of the drive is at
-    ``(k - (frames - 1) / 2) * FRAME_PERIOD``."""
+    ``(k - (frames - 1) / 2) * FRAME_PERIOD``.
+
+    The camera is on a roadside pole (``camera_to_map``, fixed) or, with ``camera_to_novatel``,
+    on the ego vehicle's roof (``camera_pose``); the LiDAR is on the ego vehicle
+    (``lidar_to_novatel``) or, with ``lidar_rig_to_map``, on a roadside pole, ``lidar_to_novatel``
+    then being its mount on that fixed rig (``rig_to_map``).
+    """
 
     static: Geometry
     material: np.ndarray  # [P] int, per object
@@ -78,6 +126,10 @@ class Scene:
     night: bool
     half_widths: tuple[float, float]  # half widths of roads A and B (kerb to kerb)
     lanes: tuple[int, int]  # lanes per direction of roads A and B
+    conditions: Conditions
+    distortion: np.ndarray | None = None  # [5] OpenCV (k1, k2, p1, p2, k3) of the lens; None: pinhole
+    camera_to_novatel: np.ndarray | None = None  # [4, 4] roof mount of a vehicle camera
+    lidar_rig_to_map: np.ndarray | None = None  # [4, 4] fixed rig of a roadside LiDAR
 
 
 def yaw_matrix(yaw: float) -> np.ndarray:
@@ -99,6 +151,18 @@ def transform(R: np.ndarray, t) -> np.ndarray:
     T = np.eye(4)
     T[:3, :3], T[:3, 3] = R, t
     return T
+
+
+def camera_rotation(yaw: float, pitch: float, roll: float) -> np.ndarray:
+    """[3, 3] camera-to-parent rotation of an OpenCV camera (x right, y down, z forward) whose
+    optical axis has heading ``yaw`` about +z and points ``pitch`` below the horizon, rolled by
+    ``roll`` about the optical axis (parent frame z up)."""
+    heading = np.array([np.cos(yaw), np.sin(yaw), 0.0])
+    forward = np.array([np.cos(pitch) * heading[0], np.cos(pitch) * heading[1], -np.sin(pitch)])
+    right = np.cross(forward, (0.0, 0.0, 1.0))
+    right /= np.linalg.norm(right)
+    down = np.cross(forward, right)
+    return np.stack([right, down, forward], 1) @ yaw_matrix(roll)  # roll about the optical axis
 
 
 class _Builder:
@@ -174,9 +238,20 @@ def novatel_to_map(scene: Scene, time: float) -> np.ndarray:
     return transform(rpy_matrix(roll, pitch, heading), (x, d.lane_y + d.direction * lateral, 0.35))
 
 
+def rig_to_map(scene: Scene, time: float) -> np.ndarray:
+    """[4, 4] pose of what the LiDAR is mounted on: the ego vehicle's reference frame, or the
+    fixed roadside rig."""
+    return novatel_to_map(scene, time) if scene.lidar_rig_to_map is None else scene.lidar_rig_to_map
+
+
 def lidar_to_map(scene: Scene, time: float) -> np.ndarray:
-    """[4, 4] pose of the vehicle LiDAR at ``time``."""
-    return novatel_to_map(scene, time) @ scene.lidar_to_novatel
+    """[4, 4] pose of the LiDAR at ``time``."""
+    return rig_to_map(scene, time) @ scene.lidar_to_novatel
+
+
+def camera_pose(scene: Scene, time: float) -> np.ndarray:
+    """[4, 4] camera-to-map pose at ``time`` (fixed for a roadside camera)."""
+    return scene.camera_to_map if scene.camera_to_novatel is None else novatel_to_map(scene, time) @ scene.camera_to_novatel
 
 
 def dynamic_geometry(scene: Scene, time: float, ego: bool) -> Geometry:
@@ -286,7 +361,9 @@ def _street_furniture(builder: _Builder, rng: np.random.Generator, half_width: f
                 s += rng.uniform(8, 16)
 
 
-def build_scene(rng: np.random.Generator, height: int, width: int, frames: int, night: bool) -> Scene:
+def build_scene(rng: np.random.Generator, height: int, width: int, frames: int, night: bool,
+                pole_height: tuple[float, float] = (5.0, 8.0), pole_pitch_deg: tuple[float, float] = (10.0, 25.0),
+                sun_elevation_deg: tuple[float, float] = (25.0, 65.0)) -> Scene:
     """A random intersection with a roadside camera and an ego drive of ``frames`` frames.
 
     Args:
@@ -294,6 +371,10 @@ def build_scene(rng: np.random.Generator, height: int, width: int, frames: int, 
       height, width: rendered image size; K is DAIR-like, scaled to it.
       frames: length of the drive; the vehicle passes the camera's view centre at the middle frame.
       night: night lighting (street lights, lit windows, no sun).
+      pole_height, pole_pitch_deg: ranges of the camera's height above the pavement (m) and of
+        its pitch below the horizon; sun_elevation_deg: range of the day sun's elevation. The
+        defaults are the v1 benchmark's; other bounds draw the same random numbers, so the rest
+        of the scene keeps its layout.
     """
     lanes = (int(rng.integers(1, 3)), int(rng.integers(1, 3)))
     half = (lanes[0] * LANE_WIDTH + SHOULDER, lanes[1] * LANE_WIDTH + SHOULDER)
@@ -317,7 +398,7 @@ def build_scene(rng: np.random.Generator, height: int, width: int, frames: int, 
     lane_y = -direction * (LANE_WIDTH / 2 + LANE_WIDTH * lane)  # right-hand traffic
     pole = np.array([sx * (hw_b + rng.uniform(3, 20)), side * (hw_a + 0.8)])
     for _ in range(100):
-        cam_height, pitch = rng.uniform(5.0, 8.0), np.deg2rad(rng.uniform(10.0, 25.0))
+        cam_height, pitch = rng.uniform(*pole_height), np.deg2rad(rng.uniform(*pole_pitch_deg))
         reach = cam_height / np.tan(pitch)
         if reach > abs(lane_y - pole[1]) + 4:
             break
@@ -325,12 +406,7 @@ def build_scene(rng: np.random.Generator, height: int, width: int, frames: int, 
     yaw = np.arctan2(*(look_at - pole)[::-1]) + np.deg2rad(rng.uniform(-3, 3))
     heading = np.array([np.cos(yaw), np.sin(yaw), 0.0])
     cam_pos = np.array([*(pole + 0.5 * heading[:2]), KERB_HEIGHT + cam_height])
-    forward = np.array([np.cos(pitch) * heading[0], np.cos(pitch) * heading[1], -np.sin(pitch)])
-    right = np.cross(forward, (0.0, 0.0, 1.0))
-    right /= np.linalg.norm(right)
-    down = np.cross(forward, right)
-    roll = np.deg2rad(rng.uniform(-1.5, 1.5))
-    R_cam = np.stack([right, down, forward], 1) @ yaw_matrix(roll)  # roll about the optical axis
+    R_cam = camera_rotation(yaw, pitch, np.deg2rad(rng.uniform(-1.5, 1.5)))
     # Keep the foreground clear: no tree, lamp or sign within a few metres in front of the camera.
     b = _clear_near(b, cam_pos[:2], heading[:2])
     b.cylinder(*pole, KERB_HEIGHT, cam_height + 0.4, 0.15, POLE, (0.5, 0.5, 0.5))
@@ -366,7 +442,7 @@ def build_scene(rng: np.random.Generator, height: int, width: int, frames: int, 
                 sizes.append(size)
                 objects.append(_add_car(b, rng))
     cars = Cars(np.array(positions, float), np.array(velocities, float), np.array(yaws, float), np.array(sizes, float), np.array(objects, np.int32))
-    ego_size = (4.6, 1.85, 1.55)
+    ego_size = (4.6, 1.85, EGO_HEIGHT)
     drive = Drive(
         lane_y=float(lane_y), direction=float(direction), speed=float(speed),
         mid_x=float(look_at[0] - direction * 1.3), wobble_amplitude=float(rng.uniform(0.05, 0.25)),
@@ -376,7 +452,7 @@ def build_scene(rng: np.random.Generator, height: int, width: int, frames: int, 
     if night:
         sun = np.array([0.3, 0.2, 0.93])
     else:
-        elevation, azimuth = np.deg2rad(rng.uniform(25, 65)), rng.uniform(0, 2 * np.pi)
+        elevation, azimuth = np.deg2rad(rng.uniform(*sun_elevation_deg)), rng.uniform(0, 2 * np.pi)
         sun = np.array([np.cos(elevation) * np.cos(azimuth), np.cos(elevation) * np.sin(azimuth), np.sin(elevation)])
     material, colour, gain, variant = (np.array(v) for v in zip(*b.attributes))
     object_half = np.zeros((len(material), 3))
@@ -395,6 +471,7 @@ def build_scene(rng: np.random.Generator, height: int, width: int, frames: int, 
         map_to_world=transform(yaw_matrix(world_yaw), world_t),
         lidar_to_novatel=transform(mount, (1.1 + rng.uniform(-0.1, 0.1), rng.uniform(-0.05, 0.05), 1.55)),
         sun=sun, night=bool(night), half_widths=half, lanes=lanes,
+        conditions=night_conditions() if night else day_conditions(),
     )
 
 

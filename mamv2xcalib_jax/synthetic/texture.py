@@ -77,7 +77,7 @@ def albedo_and_emission(scene: sc.Scene, hit: Hit, points: np.ndarray) -> tuple[
         base = (0.21 + 0.07 * grain)[:, None] * np.array([1.0, 1.0, 1.04])
         white, yellow = _road_markings(scene, x[rows], y[rows])
         base = np.where(white[:, None], WHITE_PAINT * (0.85 + 0.15 * grain[:, None]), base)
-        albedo[rows] = np.where(yellow[:, None], YELLOW_PAINT, base)
+        albedo[rows] = np.where(yellow[:, None], YELLOW_PAINT, base) * scene.conditions.surface_tint
 
     rows = material == sc.BLOCK
     if rows.any():
@@ -87,7 +87,7 @@ def albedo_and_emission(scene: sc.Scene, hit: Hit, points: np.ndarray) -> tuple[
         tiles = (np.mod(x[rows], 0.6) < 0.03) | (np.mod(y[rows], 0.6) < 0.03)
         paving = (0.5 + 0.1 * _fractal(x[rows], y[rows], 0.6, salt=2) - 0.15 * tiles)[:, None] * np.array([1.0, 0.98, 0.95])
         grass = (0.5 + 0.6 * _fractal(x[rows], y[rows], 0.25, salt=3))[:, None] * np.array([0.12, 0.3, 0.08])
-        surface = np.where((kerb < sc.SIDEWALK)[:, None], paving, grass)
+        surface = np.where((kerb < sc.SIDEWALK)[:, None], paving * scene.conditions.surface_tint, grass)
         albedo[rows] = np.where(top[:, None], surface, np.array([0.62, 0.62, 0.6]))
 
     rows = material == sc.BUILDING
