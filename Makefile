@@ -4,6 +4,8 @@ VENV := .venv
 BIN := $(VENV)/bin
 PRESET ?= cpu
 DATA ?=
+# The synthetic benchmark used without DATA: v1 (default) or randomised (mamv2xcalib_jax/synthetic/config.py).
+BENCHMARK ?=
 RUN_DIR ?= runs/$(PRESET)
 ARGS ?=
 # The cascade after the 20 deg model: each range warm-starts from the one before, and trains
@@ -27,19 +29,19 @@ test: install
 	$(BIN)/python -m pytest -q tests
 
 train-stage1: install
-	$(BIN)/mamv2xcalib train --stage 1 --preset $(PRESET) --run-dir $(RUN_DIR) $(if $(DATA),--data $(DATA)) $(ARGS)
+	$(BIN)/mamv2xcalib train --stage 1 --preset $(PRESET) --run-dir $(RUN_DIR) $(if $(DATA),--data $(DATA))$(if $(BENCHMARK), --benchmark $(BENCHMARK)) $(ARGS)
 
 train-stage2: install
-	$(BIN)/mamv2xcalib train --stage 2 --preset $(PRESET) --run-dir $(RUN_DIR) $(if $(DATA),--data $(DATA)) $(ARGS)
+	$(BIN)/mamv2xcalib train --stage 2 --preset $(PRESET) --run-dir $(RUN_DIR) $(if $(DATA),--data $(DATA))$(if $(BENCHMARK), --benchmark $(BENCHMARK)) $(ARGS)
 
 train-cascade: install
 	prev=20; set -- $(CASCADE_STEPS); for deg in $(CASCADE); do steps=$$1; [ $$# -gt 1 ] && shift; \
 	  $(BIN)/mamv2xcalib train --stage 1 --max-deg $$deg --init-from $(RUN_DIR)/stage1_$${prev}deg \
-	    --max-steps $$steps --time-budget $(CASCADE_MINUTES) --preset $(PRESET) --run-dir $(RUN_DIR) $(if $(DATA),--data $(DATA)) $(ARGS) || exit 1; \
+	    --max-steps $$steps --time-budget $(CASCADE_MINUTES) --preset $(PRESET) --run-dir $(RUN_DIR) $(if $(DATA),--data $(DATA))$(if $(BENCHMARK), --benchmark $(BENCHMARK)) $(ARGS) || exit 1; \
 	  prev=$$deg; done
 
 eval: install
-	$(BIN)/mamv2xcalib eval --preset $(PRESET) --run-dir $(RUN_DIR) $(if $(DATA),--data $(DATA)) $(ARGS)
+	$(BIN)/mamv2xcalib eval --preset $(PRESET) --run-dir $(RUN_DIR) $(if $(DATA),--data $(DATA))$(if $(BENCHMARK), --benchmark $(BENCHMARK)) $(ARGS)
 
 # Kernel and whole-network timings on this machine (add ARGS="--presets cpu paper" for the paper sizes).
 bench: install

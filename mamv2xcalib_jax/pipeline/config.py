@@ -40,6 +40,13 @@ class DataConfig:
         perturbations.largest_rotation_deg); the loader warns when it is not.
       skip_bad_files: a missing / truncated / unreadable file becomes a counted skip instead of an
         error (frames with no point in view are always counted skips).
+      augment_*: photometric augmentation of training images only (pipeline.augment; all 0: off).
+        Each operation is applied with probability augment_probability, at a magnitude drawn
+        uniformly within its bound: augment_blur: Gaussian sigma up to this (pixels of the network
+        image); augment_noise: Gaussian noise of std up to this (0..1 intensity scale);
+        augment_brightness: gain 1 + u, |u| <= this; augment_contrast: contrast about the mean
+        times 1 + u, |u| <= this; augment_gamma: exponent exp(u), |u| <= this;
+        augment_jpeg_quality: > 0: JPEG re-compression at a quality in [this, 95].
     """
 
     height: int = 256
@@ -59,6 +66,13 @@ class DataConfig:
     range_max: float | None = None
     view_margin_deg: float = 40.0
     skip_bad_files: bool = False
+    augment_probability: float = 0.5
+    augment_blur: float = 0.0
+    augment_noise: float = 0.0
+    augment_brightness: float = 0.0
+    augment_contrast: float = 0.0
+    augment_gamma: float = 0.0
+    augment_jpeg_quality: int = 0
 
     def __post_init__(self):
         positive = {
@@ -81,6 +95,15 @@ class DataConfig:
             raise ValueError(f"DataConfig.view_margin_deg must be in [0, 90), got {self.view_margin_deg}")
         if self.range_min is not None and self.range_max is not None and self.range_min >= self.range_max:
             raise ValueError(f"DataConfig.range_min ({self.range_min}) must be < range_max ({self.range_max})")
+        if not 0.0 <= self.augment_probability <= 1.0:
+            raise ValueError(f"DataConfig.augment_probability must be in [0, 1], got {self.augment_probability}")
+        for name in ("augment_blur", "augment_noise", "augment_brightness", "augment_contrast", "augment_gamma"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"DataConfig.{name} must be >= 0, got {getattr(self, name)}")
+        if not 0.0 <= self.augment_brightness < 1.0 or not 0.0 <= self.augment_contrast < 1.0:
+            raise ValueError("DataConfig.augment_brightness and augment_contrast must be in [0, 1)")
+        if not 0 <= self.augment_jpeg_quality <= 95:
+            raise ValueError(f"DataConfig.augment_jpeg_quality must be in [0, 95] (0: off), got {self.augment_jpeg_quality}")
 
 
 def paper() -> DataConfig:

@@ -13,7 +13,8 @@ Batch (T = 1; for T > 1 the per-frame arrays gain a T axis after B):
   R_error^T), "sample_mask" [B] float32, "sample_id" [B] int32.
 sample_mask is 0 for the padding of the last val/test batch (sample_id -1) and for samples with a
 skipped frame (sample_id kept; the skip is in PipelineStats). The depth map is made on device with
-geometry.projection.perturbed_depth.
+geometry.projection.perturbed_depth. Training images get the photometric augmentation of the
+config's augment_* fields (pipeline.augment; off by default), drawn from (seed, epoch, sample).
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ from concurrent.futures import Future, ThreadPoolExecutor
 import numpy as np
 from tqdm import tqdm
 
+from mamv2xcalib_jax.pipeline.augment import augment_images, augment_rng, augmentation_enabled
 from mamv2xcalib_jax.pipeline.config import DataConfig
 from mamv2xcalib_jax.pipeline.perturbations import eval_angles, largest_rotation_deg, rotation_and_target, training_angles
 from mamv2xcalib_jax.pipeline.samples import BAD_FILE, FrameSkipped, PipelineStats, PreparedFrame, on_host, prepare_frame
@@ -52,10 +54,11 @@ class _Failure:
 
 
 class _Slot:
-    """One row of a batch: a sample id (-1: padding), its frame indices and its angles (degrees)."""
+    """One row of a batch: a sample id (-1: padding), its frame indices, its angles (degrees) and
+    its training epoch (None outside training)."""
 
-    def __init__(self, sample_id: int, frames: Sample, angles: np.ndarray):
-        self.sample_id, self.frames, self.angles = sample_id, frames, angles
+    def __init__(self, sample_id: int, frames: Sample, angles: np.ndarray, epoch: int | None = None):
+        self.sample_id, self.frames, self.angles, self.epoch = sample_id, frames, angles, epoch
 
 
 _PADDING = _Slot(-1, (), np.zeros(3))
@@ -257,7 +260,7 @@ class BatchLoader:
             samples = self.epoch_samples(epoch)
             angles = training_angles(self.seed, epoch, self.num_samples, self.max_deg)
             chosen = _permutation(self.seed, epoch, self.num_samples)[position * B : (position + 1) * B]
-            return [_Slot(int(i), samples[i], angles[i]) for i in chosen]
+            return [_Slot(int(i), samples[i], angles[i], epoch) for i in chosen]
         if not 0 <= step < len(self):
             raise IndexError(f"batch {step} out of range: the {self.split} pass has {len(self)} batches")
         ids = range(step * B, min((step + 1) * B, self.num_samples))
@@ -311,9 +314,12 @@ class BatchLoader:
                 continue
             sample_mask[b] = 1.0
             angles[b] = slot.angles
+            images = [frame.image for frame in frames]
+            if slot.epoch is not None and augmentation_enabled(c):
+                images = augment_images(images, c, augment_rng(self.seed, slot.epoch, slot.sample_id))
             for t, frame in enumerate(frames):
                 at = (b, t) if c.frames > 1 else (b,)
-                image[at] = frame.image
+                image[at] = images[t]
                 points[at] = frame.points
                 point_mask[at] = frame.point_mask
                 intrinsics[at] = frame.intrinsics

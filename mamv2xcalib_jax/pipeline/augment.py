@@ -1,0 +1,87 @@
+"""Photometric augmentation of training images: blur, noise, brightness, contrast, gamma, JPEG.
+
+Only pixel values change (no warp, crop or flip), so points, intrinsics and extrinsic stay exact.
+The operations run in camera order (optics blur, sensor noise, tone, compression) on the image at
+the network resolution; each is applied with probability ``DataConfig.augment_probability`` at a
+magnitude drawn within its bound. The T frames of a sample (one camera) share the drawn choices
+and magnitudes; noise and compression are drawn per frame. Everything is a function of
+``augment_rng(seed, epoch, sample_id)``, like the training perturbations.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import cv2
+import numpy as np
+
+from mamv2xcalib_jax.pipeline.config import DataConfig
+from mamv2xcalib_jax.pipeline.samples import IMAGENET_MEAN, IMAGENET_STD
+
+_AUGMENT_STREAM = 4  # beside the loader's permutation (2) and grouping (3) streams
+JPEG_QUALITY_MAX = 95
+
+
+def augmentation_enabled(config: DataConfig) -> bool:
+    """Whether any photometric augmentation is on."""
+    magnitudes = (config.augment_brightness, config.augment_contrast, config.augment_gamma, config.augment_blur,
+                  config.augment_noise, config.augment_jpeg_quality)
+    return config.augment_probability > 0 and any(m > 0 for m in magnitudes)
+
+
+def augment_rng(seed: int, epoch: int, sample_id: int) -> np.random.Generator:
+    """The random stream of one training sample's augmentation."""
+    return np.random.default_rng([seed, _AUGMENT_STREAM, epoch, sample_id])
+
+
+def augment_images(images: Sequence[np.ndarray], config: DataConfig, rng: np.random.Generator) -> list[np.ndarray]:
+    """Augmented copies of one sample's network images (the inputs are not modified).
+
+    Args:
+      images: T arrays [H, W, 3] float32, ImageNet-normalised RGB (``PreparedFrame.image``).
+      config: the augment_* fields.
+      rng: ``augment_rng(seed, epoch, sample_id)``.
+    Returns: T arrays [H, W, 3] float32, ImageNet-normalised.
+    """
+    p = config.augment_probability
+
+    def draw(bound: float, low: float, high: float) -> float | None:
+        chosen, value = rng.uniform() < p, rng.uniform(low, high)
+        return value if bound > 0 and chosen else None
+
+    sigma = draw(config.augment_blur, 0.0, config.augment_blur)
+    noise = draw(config.augment_noise, 0.0, config.augment_noise)
+    brightness = draw(config.augment_brightness, -config.augment_brightness, config.augment_brightness)
+    contrast = draw(config.augment_contrast, -config.augment_contrast, config.augment_contrast)
+    log_gamma = draw(config.augment_gamma, -config.augment_gamma, config.augment_gamma)
+    lowest = min(config.augment_jpeg_quality, JPEG_QUALITY_MAX)
+    jpeg = draw(config.augment_jpeg_quality, lowest, JPEG_QUALITY_MAX + 1)
+    out = []
+    for image in images:
+        rgb = image * IMAGENET_STD + IMAGENET_MEAN  # [0, 1]
+        if sigma is not None and sigma > 0:
+            rgb = cv2.GaussianBlur(rgb, (0, 0), sigma)
+        if noise is not None:
+            rgb = rgb + rng.standard_normal(rgb.shape, dtype=np.float32) * np.float32(noise)
+        rgb = np.clip(rgb, 0.0, 1.0)
+        if brightness is not None:
+            rgb = rgb * np.float32(1.0 + brightness)
+        if contrast is not None:
+            mean = rgb.mean()
+            rgb = (rgb - mean) * np.float32(1.0 + contrast) + mean
+        rgb = np.clip(rgb, 0.0, 1.0)
+        if log_gamma is not None:
+            rgb = rgb ** np.float32(np.exp(log_gamma))
+        if jpeg is not None:
+            rgb = _jpeg(rgb, int(jpeg))
+        out.append(((rgb - IMAGENET_MEAN) / IMAGENET_STD).astype(np.float32))
+    return out
+
+
+def _jpeg(rgb: np.ndarray, quality: int) -> np.ndarray:
+    """rgb [H, W, 3] in [0, 1] through JPEG at ``quality`` and back."""
+    bgr = np.rint(rgb[..., ::-1] * 255.0).astype(np.uint8)  # OpenCV's JPEG takes BGR
+    ok, encoded = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, quality])
+    if not ok:
+        raise RuntimeError(f"JPEG encoding at quality {quality} failed")
+    return cv2.imdecode(encoded, cv2.IMREAD_COLOR)[..., ::-1].astype(np.float32) / 255.0
