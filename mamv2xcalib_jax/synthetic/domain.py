@@ -114,7 +114,7 @@ class DomainConfig:
     albedo_jitter: float = 0.0
     surface_tint: tuple[float, float] = (1.0, 1.0)
     fog_fraction: float = 0.0
-    fog_visibility_m: tuple[float, float] = (40.0, 250.0)
+    fog_visibility_m: tuple[float, float] = (60.0, 400.0)
     rain_fraction: float = 0.0
     noise_scale: tuple[float, float] = (1.0, 1.0)
     jpeg_quality_min: int = 0
@@ -194,7 +194,7 @@ def _light(scene: sc.Scene, domain: DomainConfig, rng: np.random.Generator) -> t
     conditions, sun = scene.conditions, scene.sun
     if not scene.night and kind < domain.dusk_fraction:
         sun = np.array([np.cos(elevation) * np.cos(azimuth), np.cos(elevation) * np.sin(azimuth), np.sin(elevation)])
-        conditions = conditions._replace(sun=np.array([1.0, 0.62, 0.35]) * 1.8, ambient=np.array([0.2, 0.19, 0.25]),
+        conditions = conditions._replace(sun=np.array([1.0, 0.58, 0.32]) * 2.0, ambient=np.array([0.3, 0.23, 0.2]),
                                          sky_horizon=np.array([0.95, 0.6, 0.4]), sky_zenith=np.array([0.15, 0.2, 0.42]),
                                          haze_distance=500.0, exposure=1.3, glare=1.5 * domain.sun_glare)
     elif not scene.night and kind < domain.dusk_fraction + domain.overcast_fraction:

@@ -198,7 +198,7 @@ def _rain_streaks(linear: np.ndarray, rain: float, rng: np.random.Generator) -> 
     linear float32 [H, W, 3] -> [H, W, 3]; rain in (0, 1] sets the drop count and their opacity."""
     height, width = linear.shape[:2]
     scale = np.hypot(height, width) / 100.0  # streak lengths in units of the image diagonal
-    count = int(rain * 0.004 * height * width)
+    count = int(rain * 0.006 * height * width)
     slant = rng.uniform(-0.35, 0.35)
     start = rng.uniform((0, 0), (width, height), (count, 2))
     length = rng.uniform(1.5, 5.0, count) * scale
@@ -207,8 +207,8 @@ def _rain_streaks(linear: np.ndarray, rain: float, rng: np.random.Generator) -> 
     thickness = max(1, int(round(0.15 * scale)))
     for a, b, strength in zip(start, end, rng.uniform(0.3, 1.0, count)):
         cv2.line(mask, (int(a[0]), int(a[1])), (int(b[0]), int(b[1])), float(strength), thickness, cv2.LINE_AA)
-    mask = cv2.GaussianBlur(mask, (0, 0), 0.5 * thickness)[..., None] * np.float32(0.25 + 0.35 * rain)
-    drop = np.maximum(linear.mean(axis=2, keepdims=True), np.float32(0.12)) * np.float32(1.6)  # drops scatter the ambient light
+    mask = cv2.GaussianBlur(mask, (0, 0), 0.5 * thickness)[..., None] * np.float32(0.3 + 0.4 * rain)
+    drop = np.maximum(linear.mean(axis=2, keepdims=True), np.float32(0.15)) * np.float32(2.0)  # drops scatter the ambient light
     return (1 - mask) * linear + mask * drop
 
 

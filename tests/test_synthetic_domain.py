@@ -1,0 +1,402 @@
+"""Domain randomisation of the synthetic benchmark: off leaves v1 unchanged, every field has the
+effect it documents, and randomised frames stay geometrically exact."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from mamv2xcalib_jax.datasets import DEFAULT_BENCHMARK, default_benchmark_dir
+from mamv2xcalib_jax.readers import read_point_cloud
+from mamv2xcalib_jax.readers.v2x_seq import read_v2x_seq
+from mamv2xcalib_jax.synthetic import scene as sc
+from mamv2xcalib_jax.synthetic import writer
+from mamv2xcalib_jax.synthetic.config import RANDOMISED_DOMAIN, BenchmarkConfig, benchmark_preset
+from mamv2xcalib_jax.synthetic.domain import CAMERA_MODELS, LIDAR_MODELS, DomainConfig, randomise_scene, render_size
+from mamv2xcalib_jax.synthetic.lidar import LidarConfig, scan
+from mamv2xcalib_jax.synthetic.render import camera_rays, prepare_view, render
+from mamv2xcalib_jax.synthetic.texture import albedo_and_emission
+
+TINY_LIDAR = LidarConfig(beams=16, azimuth_steps=360)
+V1_TINY = BenchmarkConfig(scenes=2, frames_per_scene=2, seed=0, width=96, height=64, night_fraction=0.5, lidar=TINY_LIDAR)
+# Seed 9 gives the four camera / LiDAR mount pairs, distorted lenses and rain (checked below).
+DOMAIN = dataclasses.replace(RANDOMISED_DOMAIN, vehicle_camera_fraction=0.5, roadside_lidar_fraction=0.5,
+                             distortion_fraction=0.5, fog_fraction=0.0, rain_fraction=0.3)
+RANDOMISED_TINY = BenchmarkConfig(scenes=4, frames_per_scene=2, seed=9, width=160, height=96, save_depth=True,
+                                  domain=DOMAIN)
+H, W = 48, 80
+
+
+@pytest.fixture(scope="module")
+def bench(tmp_path_factory):
+    root = tmp_path_factory.mktemp("randomised")
+    writer.generate(root, RANDOMISED_TINY, progress=False)
+    return root
+
+
+@pytest.fixture(scope="module")
+def day_scene() -> sc.Scene:
+    return sc.build_scene(np.random.default_rng(5), H, W, 3, night=False)
+
+
+def files_of(root):
+    return {p.relative_to(root): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+def randomised(scene: sc.Scene, **fields) -> sc.Scene:
+    return randomise_scene(scene, DomainConfig(**fields), H * W, np.random.SeedSequence(1))
+
+
+def rendered(scene: sc.Scene, seed: int = 0) -> np.ndarray:
+    return render(scene, prepare_view(scene), 0.0, np.random.default_rng(seed))[0].astype(np.float64)
+
+
+def frame_image(config: BenchmarkConfig, s: int, f: int) -> np.ndarray:
+    """The generator's image of frame f of scene s, rendered again."""
+    scene = writer.benchmark_scene(config, s)
+    t = sc.frame_time(f, config.frames_per_scene)
+    return render(scene, prepare_view(scene, sc.camera_pose(scene, t)), t, writer.frame_rng(config, s, f))[0]
+
+
+# Off: v1 unchanged.
+def test_off_domain_leaves_the_v1_benchmark_unchanged(tmp_path, monkeypatch):
+    """DomainConfig() generates exactly what the generator writes without the randomisation step;
+    benchmark.json keeps v1's record, and the cached default keeps its folder name."""
+    writer.generate(tmp_path / "v1", V1_TINY, progress=False)
+    monkeypatch.setattr(writer, "randomise_scene", lambda scene, *args: scene)
+    writer.generate(tmp_path / "bypassed", V1_TINY, progress=False)
+    assert files_of(tmp_path / "v1") == files_of(tmp_path / "bypassed")
+    record = json.loads((tmp_path / "v1" / "benchmark.json").read_text())
+    assert record["version"] == 1 and "domain" not in record["config"]
+    assert writer.is_complete(tmp_path / "v1", V1_TINY)
+    assert not writer.is_complete(tmp_path / "v1", dataclasses.replace(V1_TINY, domain=DomainConfig(fog_fraction=0.5)))
+    assert benchmark_preset("v1") == DEFAULT_BENCHMARK
+    assert default_benchmark_dir(tmp_path).name == "synthetic_v1_seed0_80x8_480x272"
+    randomised_dir = default_benchmark_dir(tmp_path, benchmark_preset("randomised"))
+    assert randomised_dir.name.startswith("synthetic_v1_seed0_80x8_400x225_") and randomised_dir != default_benchmark_dir(
+        tmp_path, dataclasses.replace(benchmark_preset("randomised"), domain=DOMAIN))
+
+
+def test_parallel_generation_writes_the_same_files(tmp_path):
+    config = dataclasses.replace(RANDOMISED_TINY, scenes=2, frames_per_scene=1, width=64, height=48, save_depth=False)
+    writer.generate(tmp_path / "one", config, progress=False, workers=1)
+    writer.generate(tmp_path / "two", config, progress=False, workers=2)
+    assert files_of(tmp_path / "one") == files_of(tmp_path / "two")
+
+
+# Geometry stays exact.
+def _depth_agreement(points, lidar_to_camera, K, D, depth) -> tuple[float, float, int]:
+    """Projects the points with (K, D): the share whose camera depth lies within the depth range of
+    the 3x3 pixels around their pixel, the share in front of all of them (a surface the camera
+    should have seen), and the count in view. The neighbourhood allows for the depth change
+    across one pixel (grazing ground in a 68-row image changes by a few per cent)."""
+    cam = points[:, :3].astype(np.float64) @ lidar_to_camera[:3, :3].T + lidar_to_camera[:3, 3]
+    cam = cam[cam[:, 2] > 0.5]
+    uv = cv2.projectPoints(cam, np.zeros(3), np.zeros(3), K, np.zeros(5) if D is None else D)[0][:, 0]
+    col, row = np.floor(uv[:, 0]).astype(int), np.floor(uv[:, 1]).astype(int)
+    inside = (col >= 0) & (col < depth.shape[1]) & (row >= 0) & (row < depth.shape[0])
+    z = cam[inside, 2]
+    padded = np.pad(depth, 1, mode="edge")
+    around = np.stack([padded[row[inside] + 1 + a, col[inside] + 1 + b] for a in (-1, 0, 1) for b in (-1, 0, 1)])
+    tolerance = 0.01 * z + 0.03
+    low, high = around.min(axis=0) - tolerance, around.max(axis=0) + tolerance
+    return float(np.mean((z >= low) & (z <= high))), float(np.mean(z < low)), int(inside.sum())
+
+
+def test_randomised_frames_are_geometrically_exact(bench):
+    """For every mount pair, lens and camera: the reader's chain is the generator's pose, and the
+    LiDAR projected with it (and the written distortion) lands on the rendered depth."""
+    scenes = [writer.benchmark_scene(RANDOMISED_TINY, s) for s in range(RANDOMISED_TINY.scenes)]
+    mounts = {(s.camera_to_novatel is not None, s.lidar_rig_to_map is not None) for s in scenes}
+    assert mounts == {(False, False), (False, True), (True, False), (True, True)}
+    assert any(s.distortion is not None for s in scenes) and any(s.conditions.rain > 0 for s in scenes)
+    records = read_v2x_seq(bench)
+    assert len(records) == 8
+    for number, record in enumerate(records):
+        s, f = divmod(number, RANDOMISED_TINY.frames_per_scene)
+        scene, t = scenes[s], sc.frame_time(f, RANDOMISED_TINY.frames_per_scene)
+        truth = np.linalg.inv(sc.camera_pose(scene, t)) @ sc.lidar_to_map(scene, t)
+        np.testing.assert_allclose(record.lidar_to_camera, truth, atol=1e-8)
+        np.testing.assert_allclose(record.intrinsics, scene.intrinsics, rtol=1e-12)
+        assert record.image_size == scene.image_size
+        expected_D = np.zeros(5) if scene.distortion is None else scene.distortion
+        np.testing.assert_allclose(record.distortion, expected_D, atol=0)
+        points = read_point_cloud(record.pointcloud_path)
+        depth = np.load(bench / "synthetic" / "depth" / f"{record.frame_id}.npy")
+        agree, in_front, count = _depth_agreement(points, record.lidar_to_camera, record.intrinsics, scene.distortion, depth)
+        assert count > 1000 and agree > 0.75 and in_front < 0.015, (record.frame_id, agree, in_front, count)
+        wrong = record.lidar_to_camera.copy()
+        wrong[:3, :3] = sc.rpy_matrix(np.deg2rad(2.0), 0.0, 0.0) @ wrong[:3, :3]  # tilt about the camera x axis
+        assert _depth_agreement(points, wrong, record.intrinsics, scene.distortion, depth)[1] > in_front + 0.03
+
+
+def test_distorted_rays_project_back_onto_their_pixel_centres():
+    K = np.array([[90.0, 0.0, 41.0], [0.0, 91.0, 23.0], [0.0, 0.0, 1.0]])
+    D = np.array([-0.15, 0.15, 0.001, -0.001, 0.0])
+    origin, directions, pixels = camera_rays(K, np.eye(4), H, W, D)
+    uv = cv2.projectPoints(directions, np.zeros(3), np.zeros(3), K, D)[0][:, 0]
+    centres = np.stack([pixels % W + 0.5, pixels // W + 0.5], 1)
+    np.testing.assert_allclose(uv, centres, atol=1e-6)
+    pinhole = camera_rays(K, np.eye(4), H, W)[1]
+    corner = np.argmax(np.linalg.norm(pinhole[:, :2], axis=1))
+    assert np.linalg.norm(directions[corner, :2]) > np.linalg.norm(pinhole[corner, :2]) * 1.01  # barrel
+
+
+def test_distortion_fraction_and_ranges():
+    domain = DomainConfig(distortion_fraction=0.5, distortion_k1=(-0.1, -0.05), distortion_k2=(0.02, 0.04),
+                          distortion_tangential=0.002)
+    config = dataclasses.replace(V1_TINY, scenes=40, domain=domain)
+    lenses = [writer.benchmark_scene(config, s).distortion for s in range(config.scenes)]
+    drawn = np.array([D for D in lenses if D is not None])
+    assert 10 < len(drawn) < 30
+    assert np.all((-0.1 <= drawn[:, 0]) & (drawn[:, 0] <= -0.05) & (0.02 <= drawn[:, 1]) & (drawn[:, 1] <= 0.04))
+    assert np.all(np.abs(drawn[:, 2:4]) <= 0.002) and np.all(drawn[:, 4] == 0)
+
+
+# Cameras and mounts.
+@pytest.mark.parametrize("model", CAMERA_MODELS, ids=lambda m: m.name)
+def test_camera_model_sets_size_focal_length_and_principal_point(model):
+    domain = DomainConfig(cameras=(model,), principal_offset=0.03, pixel_aspect_jitter=0.02)
+    config = dataclasses.replace(V1_TINY, scenes=8, width=160, height=90, domain=domain)
+    fx_drawn = []
+    for s in range(config.scenes):
+        scene = writer.benchmark_scene(config, s)
+        h, w = scene.image_size
+        assert (h, w) == render_size(model, 160 * 90) and abs(h * w - 160 * 90) < 0.03 * 160 * 90
+        assert abs(w / h - model.width / model.height) < 0.02 * model.width / model.height
+        K = scene.intrinsics
+        fx = K[0, 0] * model.width / w  # on the real sensor
+        fx_drawn.append(fx)
+        assert model.fx_min <= fx <= model.fx_max
+        assert abs(K[1, 1] * model.height / h / fx - 1) <= 0.02 + 1e-9
+        assert abs(K[0, 2] / w - 0.5) <= 0.03 + 1e-9 and abs(K[1, 2] / h - 0.5) <= 0.03 + 1e-9
+    assert np.ptp(fx_drawn) > 0.3 * (model.fx_max - model.fx_min)
+
+
+def test_cameras_are_drawn_from_every_model():
+    config = dataclasses.replace(V1_TINY, scenes=24, domain=DomainConfig(cameras=CAMERA_MODELS))
+    fx_per_size = {}
+    for s in range(config.scenes):
+        scene = writer.benchmark_scene(config, s)
+        fx_per_size.setdefault(scene.image_size, []).append(scene.intrinsics[0, 0] / scene.image_size[1])
+    assert set(fx_per_size) == {render_size(m, 96 * 64) for m in CAMERA_MODELS}  # nuScenes shares the 16:9 size
+    assert writer.benchmark_scene(V1_TINY, 0).image_size == (64, 96)
+
+
+def test_pole_ranges_move_the_camera_and_keep_the_layout():
+    config = dataclasses.replace(V1_TINY, scenes=6, domain=DomainConfig(pole_height=(8.5, 9.0), pole_pitch_deg=(4.0, 5.0),
+                                                                          sun_elevation_deg=(70.0, 71.0)))
+    for s in range(config.scenes):
+        scene, v1 = writer.benchmark_scene(config, s), writer.benchmark_scene(V1_TINY, s)
+        forward = scene.camera_to_map[:3, 2]
+        assert 8.5 <= scene.camera_to_map[2, 3] - sc.KERB_HEIGHT <= 9.0
+        assert 4.0 <= np.degrees(-np.arcsin(forward[2])) <= 5.0 + 1e-9
+        assert scene.night or 70.0 <= np.degrees(np.arcsin(scene.sun[2])) <= 71.0 + 1e-9
+        np.testing.assert_array_equal(scene.static.box_centre, v1.static.box_centre)  # same draws, same city
+
+
+def test_vehicle_camera_rides_on_the_roof_looking_forward():
+    domain = DomainConfig(vehicle_camera_fraction=1.0, vehicle_camera_height=(1.7, 1.8), vehicle_camera_pitch_deg=(2.0, 3.0),
+                          vehicle_camera_yaw_deg=4.0)
+    config = dataclasses.replace(V1_TINY, scenes=4, frames_per_scene=5, domain=domain)
+    for s in range(config.scenes):
+        scene = writer.benchmark_scene(config, s)
+        poses = [sc.camera_pose(scene, sc.frame_time(f, 5)) for f in range(5)]
+        for f, pose in enumerate(poses):
+            vehicle = sc.novatel_to_map(scene, sc.frame_time(f, 5))
+            assert 1.7 - 0.02 <= pose[2, 3] <= 1.8 + 0.02
+            forward = pose[:3, 2]
+            assert np.degrees(np.arccos(forward @ vehicle[:3, 0])) <= np.hypot(4.0, 3.0) + 1.0
+            assert 2.0 - 0.5 <= np.degrees(-np.arcsin(forward[2])) <= 3.0 + 0.5  # the vehicle pitches a little
+        travelled = np.linalg.norm(poses[-1][:2, 3] - poses[0][:2, 3])
+        np.testing.assert_allclose(travelled, scene.drive.speed * 4 * sc.FRAME_PERIOD, rtol=0.02)
+
+
+def test_roadside_lidar_stands_on_the_pole_and_sees_the_ego_vehicle():
+    domain = DomainConfig(roadside_lidar_fraction=1.0, roadside_lidar_height=(5.0, 6.0), roadside_lidar_tilt_deg=(8.0, 10.0))
+    config = dataclasses.replace(V1_TINY, scenes=3, frames_per_scene=3, domain=domain)
+    for s in range(config.scenes):
+        scene = writer.benchmark_scene(config, s)
+        poses = [sc.lidar_to_map(scene, sc.frame_time(f, 3)) for f in range(3)]
+        np.testing.assert_array_equal(poses[0], poses[2])
+        assert 5.0 <= poses[0][2, 3] - sc.KERB_HEIGHT <= 6.0
+        assert 8.0 - 1e-9 <= np.degrees(np.arccos(poses[0][2, 2])) <= 10.0 + 1e-9
+        assert np.linalg.norm(poses[0][:2, 3] - scene.virtuallidar_to_map[:2, 3]) < 1.0
+        points = scan(scene, TINY_LIDAR, 0.0, np.random.default_rng(0))[:, :3].astype(np.float64)
+        world = points @ poses[0][:3, :3].T + poses[0][:3, 3]
+        ego = sc.novatel_to_map(scene, 0.0)
+        local = (world - ego[:3, 3]) @ ego[:3, :3]  # vehicle frame; the box spans x -1.0..3.6
+        on_ego = (local[:, 0] > -1.1) & (local[:, 0] < 3.7) & (np.abs(local[:, 1]) < 1.0) & (world[:, 2] < 1.6)
+        assert on_ego.sum() > 5
+
+
+def test_vehicle_lidar_height():
+    config = dataclasses.replace(V1_TINY, domain=DomainConfig(vehicle_lidar_height=(1.8, 1.9)))
+    for s in range(config.scenes):
+        scene = writer.benchmark_scene(config, s)
+        assert 1.8 <= scene.lidar_to_novatel[2, 3] <= 1.9 and scene.lidar_rig_to_map is None
+
+
+# LiDARs.
+@pytest.mark.parametrize("model", LIDAR_MODELS, ids=lambda m: f"{m.beams}beams_{m.elevation_min_deg:g}_{m.elevation_max_deg:g}")
+def test_lidar_beams_show_in_the_elevation_histogram(day_scene, model):
+    config = dataclasses.replace(model, azimuth_steps=360, range_noise=0.0, dropout=0.0)
+    points = scan(day_scene, config, 0.0, np.random.default_rng(0))[:, :3].astype(np.float64)
+    elevation = np.degrees(np.arcsin(points[:, 2] / np.linalg.norm(points, axis=1)))
+    beams = np.linspace(model.elevation_min_deg, model.elevation_max_deg, model.beams)
+    nearest = np.argmin(np.abs(elevation[:, None] - beams), axis=1)
+    assert np.abs(elevation - beams[nearest]).max() < 1e-3
+    occupied = np.unique(nearest)
+    assert occupied[0] == 0 and model.beams // 2 < len(occupied) <= model.beams  # the lowest beam meets the ground
+
+
+def test_lidar_models_are_drawn_per_scene():
+    config = dataclasses.replace(V1_TINY, scenes=30, domain=DomainConfig(lidars=LIDAR_MODELS))
+    drawn = [writer.benchmark_lidar(config, s) for s in range(config.scenes)]
+    assert set(drawn) == set(LIDAR_MODELS)
+    assert writer.benchmark_lidar(V1_TINY, 0) == TINY_LIDAR
+
+
+# Light.
+def test_dusk_is_warm_and_low(day_scene):
+    dusk = randomised(day_scene, dusk_fraction=1.0)
+    assert 2.0 <= np.degrees(np.arcsin(dusk.sun[2])) <= 10.0
+    ratio = lambda image: image[..., 0].mean() / image[..., 2].mean()  # noqa: E731
+    assert ratio(rendered(dusk)) > ratio(rendered(day_scene)) + 0.15
+
+
+def test_overcast_softens_the_shadows():
+    def lit_to_shadow(scene):
+        """Mean light on sunlit surfaces over that on surfaces in shadow or facing away."""
+        view = prepare_view(scene)
+        seen = np.isfinite(view.hit.t)
+        lit = seen & (view.direct.max(axis=1) > 0)
+        light = (view.ambient + view.direct).mean(axis=1)
+        assert lit.sum() > 100 and (seen & ~lit).sum() > 100
+        return light[lit].mean() / light[seen & ~lit].mean()
+
+    shadowed = sc.build_scene(np.random.default_rng(6), H, W, 3, night=False)  # a view with sun and shade
+    assert (lit_to_shadow(randomised(shadowed, overcast_fraction=1.0)) - 1) < 0.25 * (lit_to_shadow(shadowed) - 1)
+
+
+def test_glare_brightens_the_image_around_the_sun(day_scene):
+    level = sc.camera_rotation(np.arctan2(day_scene.camera_to_map[1, 2], day_scene.camera_to_map[0, 2]), 0.0, 0.0)
+    scene = dataclasses.replace(day_scene, camera_to_map=sc.transform(level, day_scene.camera_to_map[:3, 3]))
+    forward = level[:, 2]
+    scene = dataclasses.replace(scene, sun=np.array([forward[0] * np.cos(0.06), forward[1] * np.cos(0.06), np.sin(0.06)]))
+    glare = randomised(scene, sun_glare=1.0)
+    assert glare.conditions.glare == 1.0 and randomised(scene).conditions.glare == 0.0
+    u, v, w = scene.intrinsics @ (level.T @ scene.sun)
+    row, col = int(v / w), int(u / w)
+    window = (slice(max(row - 3, 0), row + 4), slice(max(col - 3, 0), col + 4))
+    assert rendered(glare)[window].mean() > rendered(scene)[window].mean() + 30
+
+
+def test_exposure_scales_the_brightness(day_scene):
+    bright = rendered(randomised(day_scene, exposure=(1.5, 1.5)))
+    dark = rendered(randomised(day_scene, exposure=(0.7, 0.7)))
+    assert bright.mean() > 1.3 * dark.mean()
+
+
+# Materials.
+def test_albedo_jitter_varies_colours_and_reflectivity_within_bounds(day_scene):
+    jittered = randomised(day_scene, albedo_jitter=0.2)
+    unclipped = day_scene.colour * 1.2 < 1.0
+    ratio = jittered.colour[unclipped & (day_scene.colour > 0)] / day_scene.colour[unclipped & (day_scene.colour > 0)]
+    assert np.all((0.8 - 1e-9 <= ratio) & (ratio <= 1.2 + 1e-9)) and ratio.std() > 0.05
+    gain = jittered.gain / day_scene.gain
+    assert np.all((0.9 - 1e-9 <= gain) & (gain <= 1.1 + 1e-9)) and gain.std() > 0.02
+
+
+def test_surface_tint_scales_road_and_pavement(day_scene):
+    tinted = randomised(day_scene, surface_tint=(0.6, 0.6))
+    view = prepare_view(day_scene)
+    points = view.origin + np.where(np.isfinite(view.hit.t), view.hit.t, 0)[:, None] * view.directions
+    before, _ = albedo_and_emission(day_scene, view.hit, points)
+    after, _ = albedo_and_emission(tinted, view.hit, points)
+    road = view.hit.object == 0
+    np.testing.assert_allclose(after[road], 0.6 * before[road], rtol=1e-12)
+    assert road.sum() > 100
+
+
+# Weather.
+def test_fog_lowers_the_contrast_and_the_lidar_range(day_scene):
+    foggy = randomised(day_scene, fog_fraction=1.0, fog_visibility_m=(40.0, 40.0))
+    assert foggy.conditions.fog_visibility == pytest.approx(40.0)
+    assert rendered(foggy).std() < 0.6 * rendered(day_scene).std()
+    far = lambda scene: (np.linalg.norm(scan(scene, TINY_LIDAR, 0.0, np.random.default_rng(0))[:, :3], axis=1) > 40).sum()  # noqa: E731
+    assert far(foggy) < 0.3 * far(day_scene)
+
+
+def test_rain_draws_streaks_wets_the_road_and_clutters_the_lidar(day_scene):
+    rainy = randomised(day_scene, rain_fraction=1.0)
+    assert 0.3 <= rainy.conditions.rain <= 1.0
+    np.testing.assert_allclose(rainy.conditions.surface_tint, 0.7)
+    big = lambda scene: dataclasses.replace(scene, image_size=(96, 160), intrinsics=scene.intrinsics * [[2], [2], [1]])  # noqa: E731
+    wet, dry = rendered(big(rainy)), rendered(big(dataclasses.replace(rainy, conditions=rainy.conditions._replace(rain=0.0))))
+    assert np.mean(wet.mean(axis=2) > dry.mean(axis=2) + 8) > 0.01  # bright streaks
+    lidar = LidarConfig(azimuth_steps=900)
+    near = lambda scene: (np.linalg.norm(scan(scene, lidar, 0.0, np.random.default_rng(0))[:, :3], axis=1) < 4).sum()  # noqa: E731
+    assert near(rainy) > near(day_scene) + 10
+
+
+# Sensor.
+def test_noise_scale_multiplies_the_sensor_noise(day_scene):
+    def residual(scale):
+        scene = dataclasses.replace(day_scene, conditions=day_scene.conditions._replace(noise_scale=scale))
+        return rendered(scene, seed=3) - rendered(dataclasses.replace(scene, conditions=scene.conditions._replace(noise_scale=0.0)))
+
+    assert randomised(day_scene, noise_scale=(3.0, 3.0)).conditions.noise_scale == pytest.approx(3.0)
+    ratio = residual(3.0).std() / residual(1.0).std()
+    assert 2.5 < ratio < 3.3
+
+
+def test_jpeg_quality_is_drawn_per_frame(bench):
+    qualities = []
+    records = read_v2x_seq(bench)
+    for number, record in enumerate(records):
+        s, f = divmod(number, RANDOMISED_TINY.frames_per_scene)
+        quality = writer.draw_jpeg_quality(DOMAIN, RANDOMISED_TINY.jpeg_quality, writer._rng(RANDOMISED_TINY, writer._JPEG, s, f))
+        image = frame_image(RANDOMISED_TINY, s, f)
+        encoded = cv2.imencode(".jpg", image[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, quality])[1].tobytes()
+        assert record.image_path.read_bytes() == encoded
+        qualities.append(quality)
+    assert min(qualities) >= DOMAIN.jpeg_quality_min and max(qualities) <= RANDOMISED_TINY.jpeg_quality
+    assert len(set(qualities)) >= 4
+
+
+def test_domain_config_rejects_bad_values():
+    with pytest.raises(ValueError, match="fog_fraction"):
+        DomainConfig(fog_fraction=1.5)
+    with pytest.raises(ValueError, match="pole_height"):
+        DomainConfig(pole_height=(9.0, 5.0))
+    with pytest.raises(ValueError, match="dusk_fraction"):
+        DomainConfig(dusk_fraction=0.6, overcast_fraction=0.6)
+    with pytest.raises(ValueError, match="inside the ego vehicle"):
+        writer.benchmark_scene(dataclasses.replace(V1_TINY, domain=DomainConfig(vehicle_camera_fraction=1.0,
+                                                                                vehicle_camera_height=(1.4, 1.5))), 0)
+
+
+# Command line.
+def test_generate_and_train_name_the_benchmark(tmp_path):
+    from mamv2xcalib_jax import cli
+    from mamv2xcalib_jax.commands.common import benchmark_from_args
+
+    out = tmp_path / "bench"
+    assert cli.main(["generate", "--out", str(out), "--benchmark", "randomised", "--scenes", "1", "--frames-per-scene", "1",
+                     "--width", "64", "--height", "48", "--set", "lidar.azimuth_steps=90", "domain.lidars=[]"]) == 0
+    record = json.loads((out / "benchmark.json").read_text())["config"]
+    assert record["domain"]["fog_fraction"] == RANDOMISED_DOMAIN.fog_fraction and record["domain"]["lidars"] == []
+    assert (record["scenes"], record["width"], record["lidar"]["azimuth_steps"]) == (1, 64, 90)
+
+    parse = lambda *argv: cli.build_parser(["train", *argv]).parse_args(["train", *argv])  # noqa: E731
+    chosen = benchmark_from_args(parse("--benchmark", "randomised", "--benchmark-set", "scenes=320", "domain.fog_fraction=0.3"))
+    assert chosen == dataclasses.replace(benchmark_preset("randomised"), scenes=320,
+                                         domain=dataclasses.replace(RANDOMISED_DOMAIN, fog_fraction=0.3))
+    assert benchmark_from_args(parse()) == DEFAULT_BENCHMARK
+    with pytest.raises(ValueError, match="do not apply with --data"):
+        benchmark_from_args(parse("--data", str(out), "--benchmark", "randomised"))
