@@ -118,7 +118,7 @@ class Scene:
     lamps: np.ndarray  # [L, 3] street-light positions (map frame)
     intrinsics: np.ndarray  # [3, 3] K of the rendered image
     image_size: tuple[int, int]  # (height, width)
-    camera_to_map: np.ndarray  # [4, 4]
+    camera_to_map: np.ndarray  # [4, 4] the pole camera (a vehicle camera: its pose at time 0)
     virtuallidar_to_map: np.ndarray  # [4, 4] infrastructure virtual LiDAR frame
     map_to_world: np.ndarray  # [4, 4]
     lidar_to_novatel: np.ndarray  # [4, 4] vehicle LiDAR mounting

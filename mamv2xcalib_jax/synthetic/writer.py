@@ -48,7 +48,7 @@ class Summary:
     frames: int
     seconds: float
     points_per_frame: float
-    coverage: float  # mean share of image pixels with >= 1 projected LiDAR point (true extrinsic)
+    coverage: float  # mean share of image pixels with >= 1 projected LiDAR point (true extrinsic, pinhole)
     within_50m: float  # share of frames with vehicle-LiDAR-to-camera distance <= 50 m
     splits: dict[str, int]
 
