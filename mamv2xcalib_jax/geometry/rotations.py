@@ -164,3 +164,38 @@ def sample_rotation_perturbation(key: jax.Array, max_deg: float, shape: tuple[in
     """
     bound = jnp.deg2rad(max_deg)
     return jax.random.uniform(key, (*shape, 3), minval=-bound, maxval=bound)
+
+
+def axis_angle_to_matrix(rotvec: jax.Array) -> jax.Array:
+    """so(3) exponential: the rotation by |w| radians about w / |w| (Rodrigues' formula).
+
+    R = I + a [w]x + b [w]x^2 with a = sin(t) / t, b = (1 - cos(t)) / t^2, t = |w|; near t = 0 the
+    coefficients come from their Taylor series, so the value and the gradient are exact at w = 0.
+    Args: rotvec: [..., 3] radians. Returns: [..., 3, 3].
+    """
+    theta2 = jnp.sum(rotvec * rotvec, axis=-1)
+    small = theta2 < 1e-6
+    theta = jnp.sqrt(jnp.where(small, 1.0, theta2))
+    a = jnp.where(small, 1.0 - theta2 / 6.0, jnp.sin(theta) / theta)
+    b = jnp.where(small, 0.5 - theta2 / 24.0, (1.0 - jnp.cos(theta)) / jnp.where(small, 1.0, theta2))
+    x, y, z = jnp.moveaxis(rotvec, -1, 0)
+    zero = jnp.zeros_like(x)
+    skew = jnp.stack([jnp.stack([zero, -z, y], -1), jnp.stack([z, zero, -x], -1), jnp.stack([-y, x, zero], -1)], -2)
+    eye = jnp.eye(3, dtype=rotvec.dtype)
+    return eye + a[..., None, None] * skew + b[..., None, None] * (skew @ skew)
+
+
+def matrix_to_axis_angle(R: jax.Array) -> jax.Array:
+    """so(3) logarithm: the rotation vector w with axis_angle_to_matrix(w) = R, |w| <= pi.
+
+    Goes through the quaternion (robust at every angle): w = 2 atan2(|v|, s) v / |v| for q = (s, v),
+    s >= 0. Args: R: [..., 3, 3]. Returns: [..., 3] radians.
+    """
+    q = matrix_to_quaternion(R)
+    vector = q[..., 1:]
+    norm2 = jnp.sum(vector * vector, axis=-1)
+    small = norm2 < 1e-12
+    norm = jnp.sqrt(jnp.where(small, 1.0, norm2))
+    # 2 atan2(n, s) / n -> 2 / s as n -> 0.
+    factor = jnp.where(small, 2.0 / q[..., 0], 2.0 * jnp.arctan2(norm, q[..., 0]) / norm)
+    return factor[..., None] * vector

@@ -1,0 +1,295 @@
+"""Which LiDAR points lie on edges: depth and intensity discontinuities of the scan (NumPy).
+
+The cloud is read as the LiDAR scanned it: points are grouped into scan rows (the beams of a
+spinning LiDAR, found as clusters of elevation angle; uniform elevation bands for any other
+scanner), each row ordered by azimuth. Every point then has up to four scan neighbours: the
+previous and next point of its row, and the nearest-azimuth point of the rows below and above.
+
+Depth edges use disparity (inverse range): on any plane 1 / r varies smoothly with the viewing
+angle, so the disparity a point *would* have on the surface through its two neighbours (linear in
+angle) is compared with its own, and
+
+    strength = clip(1 - predicted / own, 0, 1)
+
+is positive only on the near side of an occluding contour (the side whose silhouette the camera
+sees as an image edge), and zero on flat ground seen at a grazing angle (where consecutive beams
+lie metres apart) and on concave creases. A neighbour missing inside the scanned field (sky, a
+surface that did not return) has disparity 0, so a pole against the sky is an edge; short gaps (a
+few lost returns) are bridged; beyond the first or last row, or towards a row too far away in
+elevation to say where the contour lies, nothing is known and that direction is skipped.
+
+Intensity edges are points whose reflectivity differs from a scan neighbour on the same surface
+(lane paint on asphalt, signs): strength = Michelson contrast |a - b| / (a + b), independent of
+the sensor's intensity unit.
+
+Each edge point also carries the direction, across the scan, in which its disparity (or
+intensity) changes: projected into an image, it is the normal of the contour, to be matched with
+the direction of the image gradient.
+
+All tests are relative (range ratios, contrast, angles measured on the scan itself), so the same
+code serves 16- to 128-beam, vehicle or roadside LiDARs. The cloud must be in the LiDAR's own frame
+(z the spin axis), as every reader of this project returns it.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+# Two beams of a spinning LiDAR lie more than 0.05 deg apart (the densest 128-beam units space them
+# 0.1 deg or more), while one beam's elevation varies far less than that in the sensor frame.
+_BEAM_GAP = np.deg2rad(0.05)
+# A depth edge: the near side of a range jump of at least 25 % (one-sided: (1 - 1 / 1.25) / 2).
+DEPTH_EDGE_MIN = 0.1
+# An intensity edge: one return at least twice as strong as its neighbour's (contrast 1 / 3).
+INTENSITY_EDGE_MIN = 1.0 / 3.0
+# Lost returns bridged between scan neighbours: up to 3 missing samples in a row, 1 missing row.
+_BRIDGED_STEPS = 4.5
+_BRIDGED_ROWS = 2
+# Rows further apart than this many azimuth steps cannot place a contour between them.
+_MAX_ROW_SPACING_STEPS = 5.0
+
+
+class ScanNeighbours(NamedTuple):
+    """Scan structure of a cloud; neighbour indices are -1 where nothing returned there.
+
+    Attributes:
+      left, right: [N] int, previous / next point of the same row by azimuth.
+      down, up: [N] int, nearest-azimuth point of the row below / above.
+      known_down, known_up: [N] bool, whether the scan covers the direction below / above closely
+        enough to compare (False on the first / last row and towards distant rows).
+      azimuth, elevation: [N] float64 radians; range: [N] float64 metres.
+      azimuth_step: [N] float64 radians, the typical azimuth spacing of the point's row.
+    """
+
+    left: np.ndarray
+    right: np.ndarray
+    down: np.ndarray
+    up: np.ndarray
+    known_down: np.ndarray
+    known_up: np.ndarray
+    azimuth: np.ndarray
+    elevation: np.ndarray
+    range: np.ndarray
+    azimuth_step: np.ndarray
+
+
+class LidarEdges(NamedTuple):
+    """Edge points of one cloud.
+
+    Attributes:
+      points: [M, 3] float32, LiDAR frame.
+      weights: [M] float32 in (0, 1], the edge strength.
+      normals: [M, 3] float32, unit tangent of the viewing sphere (perpendicular to the ray) along
+        which the point's disparity or intensity changes: the contour normal, LiDAR frame.
+      is_depth: [M] bool, depth edge (else intensity edge).
+      angular_step: float, the scan's median azimuth spacing, radians.
+    """
+
+    points: np.ndarray
+    weights: np.ndarray
+    normals: np.ndarray
+    is_depth: np.ndarray
+    angular_step: float
+
+
+def _wrap(angle: np.ndarray) -> np.ndarray:
+    """Angle wrapped to (-pi, pi]."""
+    return np.angle(np.exp(1j * angle))
+
+
+def _scan_rows(elevation: np.ndarray) -> np.ndarray:
+    """Row index per point (0 = lowest): clusters of elevation split at gaps wider than any beam's
+    spread. A cloud without such clusters (not a spinning scan) gets uniform elevation bands as
+    wide as the mean angular spacing of its points. [N] radians -> [N] int."""
+    order = np.argsort(elevation)
+    ordered = elevation[order]
+    breaks = np.diff(ordered) > _BEAM_GAP
+    rows = np.empty(len(elevation), np.int64)
+    rows[order] = np.concatenate([[0], np.cumsum(breaks)])
+    # A beam holds hundreds of points over 360 deg; far fewer per cluster means no beam structure.
+    if rows.max() > 0 and len(elevation) / (rows.max() + 1) >= 64:
+        return rows
+    band = max(np.sqrt(4 * np.pi / len(elevation)), _BEAM_GAP)
+    bands = np.floor((elevation - ordered[0]) / band).astype(np.int64)
+    return np.unique(bands, return_inverse=True)[1].reshape(-1)
+
+
+def scan_neighbours(points: np.ndarray) -> ScanNeighbours:
+    """Scan neighbours of every point (module docstring).
+
+    Args: points: [N, >=3] LiDAR frame (x, y, z first), N > 0, none at the origin.
+    Returns: ScanNeighbours of [N] arrays.
+    """
+    xyz = np.asarray(points, np.float64)[:, :3]
+    distance = np.linalg.norm(xyz, axis=1)
+    azimuth = np.arctan2(xyz[:, 1], xyz[:, 0])
+    elevation = np.arcsin(np.clip(xyz[:, 2] / distance, -1.0, 1.0))
+    row = _scan_rows(elevation)
+    n, rows = len(xyz), row.max() + 1
+    left, right, down, up = (np.full(n, -1, np.int64) for _ in range(4))
+    known_down, known_up = np.zeros(n, bool), np.zeros(n, bool)
+    members, row_azimuth, step, row_elevation = [], [], np.empty(rows), np.empty(rows)
+    for r in range(rows):
+        idx = np.flatnonzero(row == r)
+        idx = idx[np.argsort(azimuth[idx], kind="stable")]
+        az = azimuth[idx]
+        members.append(idx)
+        row_azimuth.append(az)
+        gaps = np.diff(az)
+        gaps = gaps[gaps > 0]
+        # The median spacing ignores the long gaps where nothing returned.
+        step[r] = np.median(gaps) if len(gaps) else 2 * np.pi
+        row_elevation[r] = np.median(elevation[idx])
+        if len(idx) > 1:
+            # Cyclic: the scan wraps at +-180 deg. Short gaps (a few lost returns) are bridged.
+            following = np.roll(idx, -1)
+            close = np.mod(np.roll(az, -1) - az, 2 * np.pi) <= _BRIDGED_STEPS * step[r]
+            right[idx[close]] = following[close]
+            left[following[close]] = idx[close]
+    for r in range(rows):
+        idx, az = members[r], row_azimuth[r]
+        for target, known, direction in ((down, known_down, -1), (up, known_up, 1)):
+            adjacent = r + direction
+            if not 0 <= adjacent < rows:
+                continue
+            if abs(row_elevation[adjacent] - row_elevation[r]) > _MAX_ROW_SPACING_STEPS * step[r]:
+                continue
+            known[idx] = True
+            found = np.zeros(len(idx), bool)
+            for other in range(adjacent, adjacent + direction * _BRIDGED_ROWS, direction):
+                if not 0 <= other < rows or abs(row_elevation[other] - row_elevation[r]) > _MAX_ROW_SPACING_STEPS * step[r]:
+                    break
+                o_idx, o_az = members[other], row_azimuth[other]
+                pos = np.searchsorted(o_az, az)
+                lo, hi = o_idx[(pos - 1) % len(o_idx)], o_idx[pos % len(o_idx)]
+                d_lo = np.abs(_wrap(azimuth[lo] - az))
+                d_hi = np.abs(_wrap(azimuth[hi] - az))
+                nearest = np.where(d_lo <= d_hi, lo, hi)
+                ok = ~found & (np.minimum(d_lo, d_hi) <= 1.5 * max(step[r], step[other]))
+                target[idx[ok]] = nearest[ok]
+                found |= ok
+    return ScanNeighbours(left=left, right=right, down=down, up=up, known_down=known_down, known_up=known_up,
+                          azimuth=azimuth, elevation=elevation, range=distance, azimuth_step=step[row])
+
+
+def _across(values, angle, before, after, default_step, missing_value):
+    """A value and its neighbours on both sides along one scan direction.
+
+    Args: values, angle: [N]; before / after: [N] neighbour indices (-1: nothing returned there,
+      read as missing_value one default_step away). Returns ([N] value before, [N] value after,
+      [N] angle offset before (< 0), [N] angle offset after (> 0)).
+    """
+    a = np.where(before >= 0, values[before], missing_value)
+    b = np.where(after >= 0, values[after], missing_value)
+    da = np.where(before >= 0, _wrap(angle[before] - angle), -default_step)
+    db = np.where(after >= 0, _wrap(angle[after] - angle), default_step)
+    # A neighbour at the point's own angle (a double return) gives no direction: one step instead.
+    da = np.minimum(da, -1e-6)
+    db = np.maximum(db, 1e-6)
+    return a, b, da, db
+
+
+def _edge_terms(values, angle, before, after, default_step, missing_value, usable):
+    """Prediction from the two neighbours (linear in angle) and the slope across, [N] each."""
+    a, b, da, db = _across(values, angle, before, after, default_step, missing_value)
+    predicted = a + (b - a) * (-da) / (db - da)
+    slope = (b - a) / (db - da)
+    return np.where(usable, predicted, values), np.where(usable, slope, 0.0)
+
+
+def depth_edge_strength(nb: ScanNeighbours) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Occluding-contour strength of every point and its disparity slopes across the scan.
+
+    Returns: (strength [N] in [0, 1], slope along azimuth [N], slope along elevation [N]); the
+    slopes are d(disparity)/d(angle) from the directions that count as edges, 0 elsewhere.
+    """
+    disparity = 1.0 / nb.range
+    always = np.ones(len(disparity), bool)
+    has_any_h = (nb.left >= 0) | (nb.right >= 0)
+    has_any_v = (nb.down >= 0) | (nb.up >= 0)
+    pred_h, slope_h = _edge_terms(disparity, nb.azimuth, nb.left, nb.right, nb.azimuth_step, 0.0, always & has_any_h)
+    pred_v, slope_v = _edge_terms(disparity, nb.elevation, nb.down, nb.up, nb.azimuth_step, 0.0,
+                                  nb.known_down & nb.known_up & has_any_v)
+    strength_h = np.clip(1.0 - pred_h / disparity, 0.0, 1.0)
+    strength_v = np.clip(1.0 - pred_v / disparity, 0.0, 1.0)
+    strength = np.maximum(strength_h, strength_v)
+    return (strength, np.where(strength_h >= DEPTH_EDGE_MIN, slope_h, 0.0),
+            np.where(strength_v >= DEPTH_EDGE_MIN, slope_v, 0.0))
+
+
+def intensity_edge_strength(nb: ScanNeighbours, intensity: np.ndarray, depth_strength: np.ndarray
+                            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Reflectivity contrast of every point with its scan neighbours on the same surface.
+
+    A neighbour that is itself a depth edge, or any neighbour of a depth edge, is on another
+    surface and not compared. Args: intensity: [N] >= 0 return strengths (any unit);
+    depth_strength: [N] from depth_edge_strength. Returns: (contrast [N] in [0, 1], intensity slope
+    along azimuth [N], along elevation [N]) as in depth_edge_strength.
+    """
+    intensity = np.maximum(np.asarray(intensity, np.float64), 0.0)
+    flat = depth_strength < DEPTH_EDGE_MIN
+    contrast = {}
+    for name, other in (("left", nb.left), ("right", nb.right), ("down", nb.down), ("up", nb.up)):
+        j = np.where(other >= 0, other, 0)
+        total = intensity + intensity[j]
+        c = np.abs(intensity - intensity[j]) / np.where(total > 0, total, 1.0)
+        contrast[name] = np.where((other >= 0) & flat & flat[j], c, 0.0)
+    # Only returned neighbours are compared: a missing one (0) is no evidence of paint.
+    left, right = np.where(nb.left >= 0, nb.left, -1), np.where(nb.right >= 0, nb.right, -1)
+    _, slope_h = _edge_terms(intensity, nb.azimuth, left, right, nb.azimuth_step, intensity, (left >= 0) & (right >= 0))
+    _, slope_v = _edge_terms(intensity, nb.elevation, nb.down, nb.up, nb.azimuth_step, intensity,
+                             (nb.down >= 0) & (nb.up >= 0))
+    strength_h = np.maximum(contrast["left"], contrast["right"])
+    strength_v = np.maximum(contrast["down"], contrast["up"])
+    strength = np.where(flat, np.maximum(strength_h, strength_v), 0.0)
+    return (strength, np.where(strength_h >= INTENSITY_EDGE_MIN, slope_h, 0.0),
+            np.where(strength_v >= INTENSITY_EDGE_MIN, slope_v, 0.0))
+
+
+def _sphere_tangents(azimuth: np.ndarray, elevation: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unit tangents of the viewing sphere towards growing azimuth and elevation, [N, 3] each."""
+    ca, sa, ce, se = np.cos(azimuth), np.sin(azimuth), np.cos(elevation), np.sin(elevation)
+    along_azimuth = np.stack([-sa, ca, np.zeros_like(sa)], axis=-1)
+    along_elevation = np.stack([-se * ca, -se * sa, ce], axis=-1)
+    return along_azimuth, along_elevation
+
+
+def lidar_edges(points: np.ndarray, use_intensity: bool = True, min_range: float = 0.5) -> LidarEdges:
+    """Depth and intensity edge points of one cloud (module docstring).
+
+    Args:
+      points: [N, 3] or [N, 4] (x, y, z, intensity) LiDAR frame; non-finite rows and returns
+        closer than min_range metres (the sensor's own housing) are ignored.
+      use_intensity: also keep intensity edges (needs the fourth column; skipped when it is
+        constant, e.g. a cloud without intensity).
+    Returns: LidarEdges (M may be 0).
+    """
+    points = np.asarray(points, np.float64)
+    if points.ndim != 2 or points.shape[1] not in (3, 4):
+        raise ValueError(f"points must be [N, 3] or [N, 4], got shape {points.shape}")
+    keep = np.all(np.isfinite(points), axis=1) & (np.linalg.norm(points[:, :3], axis=1) > min_range)
+    points = points[keep]
+    if len(points) < 3:
+        return LidarEdges(np.zeros((0, 3), np.float32), np.zeros(0, np.float32), np.zeros((0, 3), np.float32),
+                          np.zeros(0, bool), float("nan"))
+    nb = scan_neighbours(points)
+    strength, slope_h, slope_v = depth_edge_strength(nb)
+    is_depth = strength >= DEPTH_EDGE_MIN
+    weights = np.where(is_depth, strength, 0.0)
+    if use_intensity and points.shape[1] == 4 and np.ptp(points[:, 3]) > 0:
+        contrast, i_slope_h, i_slope_v = intensity_edge_strength(nb, points[:, 3], strength)
+        is_intensity = ~is_depth & (contrast >= INTENSITY_EDGE_MIN)
+        weights = np.where(is_intensity, contrast, weights)
+        slope_h = np.where(is_intensity, i_slope_h, slope_h)
+        slope_v = np.where(is_intensity, i_slope_v, slope_v)
+    along_azimuth, along_elevation = _sphere_tangents(nb.azimuth, nb.elevation)
+    # d/d(azimuth) moves cos(elevation) as far over the sphere as d/d(elevation).
+    normals = (slope_h / np.cos(nb.elevation))[:, None] * along_azimuth + slope_v[:, None] * along_elevation
+    length = np.linalg.norm(normals, axis=1)
+    selected = (weights > 0) & (length > 0)
+    normals = normals[selected] / length[selected, None]
+    return LidarEdges(points=points[selected, :3].astype(np.float32), weights=weights[selected].astype(np.float32),
+                      normals=normals.astype(np.float32), is_depth=is_depth[selected],
+                      angular_step=float(np.median(nb.azimuth_step)))

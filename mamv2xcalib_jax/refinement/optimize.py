@@ -1,0 +1,213 @@
+"""Train-free rotation refinement: a coarse search, then gradient ascent over so(3), coarse to fine.
+
+1. Search: a grid of corrections over +-search_deg per axis (rotation vectors; the roll step is
+   widened by focal / half-diagonal, the roll that moves the image corners as far as one pitch or
+   yaw step moves the centre) is scored at the coarsest scale with ``jax.lax.map`` over batches
+   of candidates; the best few distinct ones are kept.
+2. Refinement: from each kept candidate, Adam (optax) ascends the score on each scale in turn,
+   coarse to fine, the step size tied to the scale.
+3. The candidate with the best score on the finest scale wins.
+
+The correction R_c is left-multiplied onto the extrinsic, a rotation about the camera centre as in
+the architecture notes (T_init = dT T_LC): R' = R_c R, t' = R_c t. Deterministic: no randomness
+beyond the seeded subsampling of edge points.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import itertools
+import time
+from collections.abc import Sequence
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from mamv2xcalib_jax.geometry.rotations import axis_angle_to_matrix, matrix_to_axis_angle
+from mamv2xcalib_jax.refinement.objective import EdgePoints, camera_loss, camera_score
+from mamv2xcalib_jax.refinement.targets import CameraFrame, CameraTargets, build_targets
+
+
+@dataclasses.dataclass(frozen=True)
+class RefineConfig:
+    """Settings of ``refine_rotation``; angles in degrees.
+
+    Attributes:
+      search_deg: half-width of the coarse search per axis (0: no search, gradient steps only).
+      sigmas_deg: attraction decay lengths, coarse to fine; the search runs on the first, with a
+        grid step equal to it.
+      steps: Adam steps per scale.
+      learning_rate: Adam step size as a fraction of each scale's sigma.
+      keep: candidates kept from the search for gradient refinement.
+      max_points: edge points per frame.
+      orientation_bins: orientation channels matched between image and LiDAR edges (1: none).
+      use_intensity: use LiDAR intensity edges besides depth edges.
+      batch: candidates scored at once in the search (memory bound).
+      seed: for the subsampling of edge points.
+    """
+
+    search_deg: float = 6.0
+    sigmas_deg: tuple[float, ...] = (1.0, 0.5, 0.25, 0.125)
+    steps: int = 40
+    learning_rate: float = 0.25
+    keep: int = 8
+    max_points: int = 8192
+    orientation_bins: int = 4
+    use_intensity: bool = True
+    batch: int = 64
+    seed: int = 0
+
+
+class RefinementResult(NamedTuple):
+    """Outcome of a refinement.
+
+    Attributes:
+      correction: [3, 3] float64 R_c (refined extrinsic: R_c R, R_c t).
+      lidar_to_camera: [F, 4, 4] float64, each frame's refined extrinsic.
+      score_before, score_after: the finest-scale score at the initial and the refined extrinsic.
+      frame_scores_before, frame_scores_after: [F] the same per frame.
+      iterations: gradient steps taken along the winning path.
+      candidates: corrections scored in the search.
+      seconds: wall time, preprocessing included.
+    """
+
+    correction: np.ndarray
+    lidar_to_camera: np.ndarray
+    score_before: float
+    score_after: float
+    frame_scores_before: np.ndarray
+    frame_scores_after: np.ndarray
+    iterations: int
+    candidates: int
+    seconds: float
+
+
+def search_grid(search: float, step: float, roll_step: float) -> np.ndarray:
+    """Rotation vectors (x, y, z) on a grid over [-search, search]^3, the z (roll) axis with its own
+    step, always holding the zero correction. Radians. Returns: [G, 3] float32."""
+    def axis(step_):
+        count = max(0, int(np.floor(search / step_ + 1e-9)))
+        return np.arange(-count, count + 1) * step_
+
+    return np.array(list(itertools.product(axis(step), axis(step), axis(roll_step))), np.float32).reshape(-1, 3)
+
+
+def _distinct_best(rotvecs: np.ndarray, scores: np.ndarray, keep: int, separation: np.ndarray) -> np.ndarray:
+    """Indices of up to ``keep`` best-scoring rotation vectors, greedily skipping any within
+    ``separation`` ([3], per axis) of one already kept."""
+    chosen = []
+    for index in np.argsort(-scores):
+        if all(np.any(np.abs(rotvecs[index] - rotvecs[c]) > separation) for c in chosen):
+            chosen.append(index)
+            if len(chosen) == keep:
+                break
+    return np.array(chosen, np.int64)
+
+
+@functools.partial(jax.jit, static_argnames=("batch",))
+def score_candidates(rotvecs: jax.Array, edges: EdgePoints, maps: jax.Array, map_scale: float, batch: int) -> jax.Array:
+    """Camera scores of many corrections. rotvecs: [G, 3]; maps: [F, C, h, w]. Returns: [G]."""
+    score = lambda w: camera_score(axis_angle_to_matrix(w), edges, maps, map_scale)[0]
+    return jax.lax.map(score, rotvecs, batch_size=batch)
+
+
+@functools.partial(jax.jit, static_argnames=("steps",))
+def ascend(rotvecs: jax.Array, edges: EdgePoints, maps: jax.Array, map_scale: float, step_size: float,
+           steps: int) -> jax.Array:
+    """Adam on the loss of each of K corrections independently (vmapped). rotvecs: [K, 3] -> [K, 3]."""
+    optimizer = optax.adam(step_size)
+    loss_grad = jax.grad(lambda w: camera_loss(axis_angle_to_matrix(w), edges, maps, map_scale))
+
+    def run(w):
+        def body(carry, _):
+            w, state = carry
+            updates, state = optimizer.update(loss_grad(w), state, w)
+            return (optax.apply_updates(w, updates), state), None
+
+        (w, _), _ = jax.lax.scan(body, (w, optimizer.init(w)), None, length=steps)
+        return w
+
+    return jax.vmap(run)(rotvecs)
+
+
+def refine_targets(targets: CameraTargets, config: RefineConfig = RefineConfig(),
+                   focal: float | None = None) -> tuple[np.ndarray, dict]:
+    """Search and refine on prepared targets (see the module docstring).
+
+    Args: targets: from ``build_targets`` with sigmas = config.sigmas_deg; focal: pixels, for the
+      roll step of the search (default: the first frame's fx).
+    Returns: (rotation vector [3] float64 of the best correction, details dict with 'iterations',
+      'candidates').
+    """
+    edges = targets.edges
+    K = np.asarray(edges.intrinsics[0], np.float64)
+    focal = float(K[0, 0]) if focal is None else focal
+    height, width = targets.image_size
+    half_diagonal = 0.5 * float(np.hypot(height, width))
+    step = np.deg2rad(config.sigmas_deg[0])
+    search = np.deg2rad(config.search_deg)
+    if search > 0:
+        roll_step = step * max(1.0, focal / half_diagonal)
+        grid = search_grid(search, step, roll_step)
+        scores = np.asarray(score_candidates(jnp.asarray(grid), edges, targets.maps[0], targets.map_scales[0], config.batch))
+        separation = 1.5 * np.array([step, step, roll_step])
+        starts = grid[_distinct_best(grid, scores, config.keep, separation)]
+    else:
+        grid = np.zeros((1, 3), np.float32)
+        starts = grid
+    rotvecs = jnp.asarray(starts)
+    for s, sigma in enumerate(np.deg2rad(config.sigmas_deg)):
+        rotvecs = ascend(rotvecs, edges, targets.maps[s], targets.map_scales[s],
+                         float(config.learning_rate * sigma), config.steps)
+    final = np.asarray(score_candidates(rotvecs, edges, targets.maps[-1], targets.map_scales[-1], config.batch))
+    best = int(np.argmax(final))
+    return np.asarray(rotvecs[best], np.float64), {"iterations": config.steps * len(config.sigmas_deg),
+                                                     "candidates": int(len(grid))}
+
+
+def _check_config(config: RefineConfig) -> None:
+    if not config.sigmas_deg or any(not s > 0 for s in config.sigmas_deg):
+        raise ValueError(f"sigmas_deg must be positive angles, got {config.sigmas_deg}")
+    if config.search_deg < 0 or config.steps < 0 or config.keep < 1 or config.max_points < 1:
+        raise ValueError(f"invalid RefineConfig {config}")
+
+
+def refine_rotation(frames: Sequence[CameraFrame], config: RefineConfig = RefineConfig()) -> RefinementResult:
+    """Refine the rotation of one camera's extrinsic from its frames, train-free.
+
+    All frames share one correction R_c (left-multiplied: R' = R_c R, t' = R_c t), found by a coarse
+    search and gradient ascent of the edge alignment score (module docstring). Start from the
+    network's estimate or the nominal extrinsic, given as each frame's ``lidar_to_camera``.
+
+    Args: frames: F CameraFrames of one camera (one image size); config: RefineConfig.
+    Returns: RefinementResult.
+    Raises: ValueError naming the frame and field for bad shapes or NaN / inf input.
+    """
+    _check_config(config)
+    start = time.perf_counter()
+    sigmas = tuple(float(np.deg2rad(s)) for s in config.sigmas_deg)
+    # Points a correction within the search box (and a coarse decay length) may bring into view.
+    margin = float(np.deg2rad(np.sqrt(3.0) * config.search_deg + 2.0 * config.sigmas_deg[0]))
+    targets = build_targets(frames, sigmas, margin, config.max_points, config.orientation_bins,
+                            config.use_intensity, config.seed)
+    rotvec, details = refine_targets(targets, config)
+    correction = np.asarray(axis_angle_to_matrix(jnp.asarray(rotvec, jnp.float32)), np.float64)
+    identity = jnp.eye(3, dtype=jnp.float32)
+    before, frames_before = camera_score(identity, targets.edges, targets.maps[-1], targets.map_scales[-1])
+    after, frames_after = camera_score(jnp.asarray(correction, jnp.float32), targets.edges, targets.maps[-1],
+                                       targets.map_scales[-1])
+    refined = []
+    for frame in frames:
+        T = np.array(frame.lidar_to_camera, np.float64)
+        T[:3, :3] = correction @ T[:3, :3]
+        T[:3, 3] = correction @ T[:3, 3]
+        refined.append(T)
+    return RefinementResult(correction=correction, lidar_to_camera=np.stack(refined), score_before=float(before),
+                            score_after=float(after), frame_scores_before=np.asarray(frames_before, np.float64),
+                            frame_scores_after=np.asarray(frames_after, np.float64), iterations=details["iterations"],
+                            candidates=details["candidates"], seconds=time.perf_counter() - start)
+

@@ -1,0 +1,175 @@
+"""From a camera's frames (image, cloud, K, distortion, initial extrinsic) to the arrays the
+objective reads: LiDAR edge points in the initial camera frame and multi-scale attraction maps.
+
+NumPy / OpenCV preprocessing, done once per calibration; the results are float32 JAX arrays.
+"""
+
+from __future__ import annotations
+
+import pathlib
+from collections.abc import Sequence
+from typing import NamedTuple
+
+import jax.numpy as jnp
+import numpy as np
+
+from mamv2xcalib_jax.refinement.image_features import attraction_map, image_edges, orientation_channels, undistort_image
+from mamv2xcalib_jax.refinement.lidar_features import lidar_edges
+from mamv2xcalib_jax.refinement.objective import EdgePoints
+
+
+class CameraFrame(NamedTuple):
+    """One image and one LiDAR cloud of a camera, with its initial extrinsic.
+
+    Attributes:
+      image: [H, W, 3] uint8 RGB (or [H, W] grey) as stored (distorted).
+      points: [N, 3] or [N, 4] (x, y, z, intensity), LiDAR frame.
+      intrinsics: [3, 3] K.
+      lidar_to_camera: [4, 4] initial extrinsic (p_cam = R p + t).
+      distortion: OpenCV coefficients [k] or None.
+    """
+
+    image: np.ndarray
+    points: np.ndarray
+    intrinsics: np.ndarray
+    lidar_to_camera: np.ndarray
+    distortion: np.ndarray | None = None
+
+
+class CameraTargets(NamedTuple):
+    """Everything the objective needs for one camera (F frames, S scales).
+
+    Attributes:
+      edges: EdgePoints, [F, N, ...] in the initial camera frames.
+      maps: S arrays [F, C, h_s, w_s], attraction by orientation channel, coarse to fine.
+      map_scales: S floats, map pixels per image pixel.
+      sigmas: S floats, decay lengths in radians of view.
+      image_size: (H, W).
+    """
+
+    edges: EdgePoints
+    maps: tuple
+    map_scales: tuple
+    sigmas: tuple
+    image_size: tuple
+
+
+def frame_from_record(record) -> CameraFrame:
+    """A CameraFrame from a reader's FrameRecord (its image and cloud read from disk)."""
+    from mamv2xcalib_jax.data.images import read_image
+    from mamv2xcalib_jax.data.pointcloud import read_point_cloud
+
+    return CameraFrame(image=read_image(record.image_path, record.frame_id),
+                       points=read_point_cloud(record.pointcloud_path, record.frame_id),
+                       intrinsics=record.intrinsics, lidar_to_camera=record.lidar_to_camera,
+                       distortion=record.distortion)
+
+
+def check_frame(frame: CameraFrame, index: int = 0) -> None:
+    """Raises ValueError naming the frame and the field when a shape is wrong or a value non-finite."""
+    where = f"frame {index}"
+    image = np.asarray(frame.image)
+    if image.ndim not in (2, 3) or min(image.shape[:2]) < 8:
+        raise ValueError(f"{where}: image must be [H, W] or [H, W, 3] with H, W >= 8, got {image.shape}")
+    points = np.asarray(frame.points)
+    if points.ndim != 2 or points.shape[1] not in (3, 4):
+        raise ValueError(f"{where}: points must be [N, 3] or [N, 4], got {points.shape}")
+    for name, value, shape in (("intrinsics", frame.intrinsics, (3, 3)), ("lidar_to_camera", frame.lidar_to_camera, (4, 4))):
+        value = np.asarray(value, np.float64)
+        if value.shape != shape:
+            raise ValueError(f"{where}: {name} must be {shape}, got {value.shape}")
+        if not np.all(np.isfinite(value)):
+            raise ValueError(f"{where}: {name} holds NaN or inf")
+    if frame.distortion is not None and not np.all(np.isfinite(np.asarray(frame.distortion, np.float64))):
+        raise ValueError(f"{where}: distortion holds NaN or inf")
+    if not np.any(np.all(np.isfinite(points), axis=1)):
+        raise ValueError(f"{where}: points hold no finite point")
+
+
+def _in_search_cone(points_cam: np.ndarray, K: np.ndarray, height: int, width: int, margin: float) -> np.ndarray:
+    """Points that some correction of up to ``margin`` radians can bring into the image. [N] bool."""
+    z = points_cam[:, 2]
+    horizontal = np.arctan2(points_cam[:, 0], z)
+    vertical = np.arctan2(points_cam[:, 1], z)
+    fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
+    left, right = np.arctan2(-cx, fx), np.arctan2(width - cx, fx)
+    top, bottom = np.arctan2(-cy, fy), np.arctan2(height - cy, fy)
+    # Rays near or behind the camera plane never enter a forward-looking view for small margins.
+    front = np.arctan2(np.linalg.norm(points_cam[:, :2], axis=1), z) < np.pi / 2 - 0.05
+    return (front & (horizontal > left - margin) & (horizontal < right + margin)
+            & (vertical > top - margin) & (vertical < bottom + margin))
+
+
+def frame_edge_points(frame: CameraFrame, margin: float, max_points: int, rng: np.random.Generator,
+                      use_intensity: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """Edge points of one frame in its initial camera frame, those a correction within ``margin``
+    radians can bring into view, at most ``max_points`` (drawn with probability by weight).
+
+    Returns: (points [M, 3], normals [M, 3], weights [M], LiDAR azimuth step in radians).
+    """
+    edges = lidar_edges(frame.points, use_intensity=use_intensity)
+    T = np.asarray(frame.lidar_to_camera, np.float64)
+    points = edges.points.astype(np.float64) @ T[:3, :3].T + T[:3, 3]
+    normals = edges.normals.astype(np.float64) @ T[:3, :3].T
+    height, width = np.asarray(frame.image).shape[:2]
+    keep = np.flatnonzero(_in_search_cone(points, np.asarray(frame.intrinsics, np.float64), height, width, margin))
+    if len(keep) > max_points:
+        p = edges.weights[keep].astype(np.float64)
+        keep = np.sort(rng.choice(keep, size=max_points, replace=False, p=p / p.sum()))
+    return points[keep], normals[keep], edges.weights[keep], edges.angular_step
+
+
+def build_targets(frames: Sequence[CameraFrame], sigmas: Sequence[float], margin: float, max_points: int = 8192,
+                  orientation_bins: int = 4, use_intensity: bool = True, seed: int = 0) -> CameraTargets:
+    """Edge points and attraction maps of a camera's frames (one image size for all frames).
+
+    Args:
+      frames: F CameraFrames.
+      sigmas: S attraction decay lengths, radians of view, coarse to fine (pixels = sigma * fx).
+      margin: radians, how far the corrections to be tried may turn the view (selects the points).
+      max_points: per frame; the edge arrays are padded to the largest frame's count.
+      orientation_bins: orientation channels of the maps (1: orientation ignored).
+      use_intensity: also use LiDAR intensity edges.
+      seed: for the subsampling of edge points.
+    Returns: CameraTargets.
+    """
+    if not frames:
+        raise ValueError("no frames given")
+    for index, frame in enumerate(frames):
+        check_frame(frame, index)
+    sizes = {np.asarray(frame.image).shape[:2] for frame in frames}
+    if len(sizes) != 1:
+        raise ValueError(f"all frames of a camera must share one image size, got {sorted(sizes)}")
+    (height, width), = sizes
+    rng = np.random.default_rng(seed)
+    per_frame = [frame_edge_points(frame, margin, max_points, rng, use_intensity) for frame in frames]
+    count = max(1, max(len(p[0]) for p in per_frame))
+    points = np.zeros((len(frames), count, 3), np.float32)
+    normals = np.zeros((len(frames), count, 3), np.float32)
+    weights = np.zeros((len(frames), count), np.float32)
+    for f, (p, n, w, _) in enumerate(per_frame):
+        points[f, :len(p)], normals[f, :len(p)], weights[f, :len(p)] = p, n, w
+        # Padding sits on the optical axis with weight 0, well in front of the camera.
+        points[f, len(p):] = (0.0, 0.0, 10.0)
+    maps = [[] for _ in sigmas]
+    scales = [None] * len(sigmas)
+    # One camera: the first frame's focal length turns angles into pixels for all (one map size).
+    K0 = np.asarray(frames[0].intrinsics, np.float64)
+    focal = float(np.sqrt(K0[0, 0] * K0[1, 1]))
+    for f, frame in enumerate(frames):
+        K = np.asarray(frame.intrinsics, np.float64)
+        step = per_frame[f][3]
+        # Blur away image detail finer than the scan can resolve (half its angular step).
+        smoothing = max(1.0, 0.5 * step * focal) if np.isfinite(step) else 1.0
+        edges = image_edges(undistort_image(np.asarray(frame.image), K, frame.distortion), smoothing)
+        channels = orientation_channels(edges, orientation_bins)
+        for s, sigma in enumerate(sigmas):
+            attraction = attraction_map(channels, sigma * focal)
+            maps[s].append(attraction.values)
+            scales[s] = attraction.scale
+    intrinsics = np.stack([np.asarray(frame.intrinsics, np.float32) for frame in frames])
+    edge_points = EdgePoints(points=jnp.asarray(points), normals=jnp.asarray(normals), weights=jnp.asarray(weights),
+                             intrinsics=jnp.asarray(intrinsics))
+    return CameraTargets(edges=edge_points, maps=tuple(jnp.asarray(np.stack(m)) for m in maps),
+                         map_scales=tuple(float(s) for s in scales), sigmas=tuple(float(s) for s in sigmas),
+                         image_size=(int(height), int(width)))
