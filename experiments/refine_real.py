@@ -36,14 +36,8 @@ def angle_deg(R: np.ndarray) -> float:
 
 def config_for_range(max_deg: float, base: RefineConfig) -> RefineConfig:
     """The search box covers the correction of an Euler perturbation of +-max_deg per axis (whose
-    rotation vector slightly exceeds max_deg per axis); the coarsest scale grows with the box so
-    the grid stays about 13 steps wide."""
-    search = 1.1 * max_deg + 0.5
-    coarse = max(base.sigmas_deg[0], search / 6.0)
-    sigmas = [coarse]
-    while sigmas[-1] / 2 >= base.sigmas_deg[-1] * 0.99:
-        sigmas.append(sigmas[-1] / 2)
-    return dataclasses.replace(base, search_deg=search, sigmas_deg=tuple(sigmas))
+    rotation vector slightly exceeds max_deg per axis); the scales follow from it and the data."""
+    return dataclasses.replace(base, search_deg=1.1 * max_deg + 0.5)
 
 
 def summarise(errors: list[float], seconds: list[float]) -> dict:

@@ -20,7 +20,7 @@ class AttractionMap(NamedTuple):
     per decay length (a coarse map needs no full resolution).
 
     Attributes:
-      values: [C, h, w] float32 in [0, 1], one map per orientation channel.
+      values: [C, h, w] float32 in [-1, 1], one map per orientation channel.
       scale: float, map pixels per image pixel (the map's K is the image's K scaled by it).
       sigma_px: float, decay length in image pixels.
     """
@@ -30,7 +30,7 @@ class AttractionMap(NamedTuple):
     sigma_px: float
 
 
-_PIXELS_PER_SIGMA = 4.0
+_PIXELS_PER_SIGMA = 2.5
 
 
 def undistort_image(image: np.ndarray, K: np.ndarray, distortion: np.ndarray | None) -> np.ndarray:
@@ -97,17 +97,22 @@ def orientation_channels(edges: ImageEdges, bins: int) -> np.ndarray:
     return (edges.strength[None] * np.cos(edges.orientation[None] - centres[:, None, None]) ** 2).astype(np.float32)
 
 
-def attraction_map(edges: np.ndarray, sigma_px: float, levels: int = 4) -> AttractionMap:
+def attraction_map(edges: np.ndarray, sigma_px: float, levels: int = 4, background: float = 3.0) -> AttractionMap:
     """Edge attraction at one scale: A(x) = max over edge pixels y of E(y) exp(-|x - y| / sigma).
 
     This is the inverse distance transform of Levinson & Thrun (2013), weighted by edge strength:
     unlike a blur it does not grow where edges are dense (foliage), so a point is drawn to the
-    nearest strong edge, not to the busiest region. It is computed for ``levels`` strength levels
-    with exact Euclidean distance transforms, on a map downsampled (by max-pooling, which keeps
+    nearest strong edge, not to the busiest region. Then the local mean (a Gaussian window of
+    ``background`` * sigma) is subtracted: what a point gains by landing on dense texture (foliage,
+    repeated paint) by chance is removed, so only alignment scores above zero and a pose that
+    merely moves many LiDAR edges into busy image regions gains nothing. Values lie in [-1, 1].
+    It is computed for ``levels`` strength levels
+    with Euclidean distance transforms (OpenCV's 5x5 mask: within 2 %), on a map downsampled (by max-pooling, which keeps
     every edge) to about ``_PIXELS_PER_SIGMA`` pixels per sigma.
 
     Args: edges: [C, H, W] float in [0, 1] (channels, e.g. orientation_channels); sigma_px: decay
-      length in image pixels (> 0); levels: strength levels. Returns: AttractionMap, values [C, h, w].
+      length in image pixels (> 0); levels: strength levels; background: width of the subtracted
+      local mean in sigmas (0: none, values in [0, 1]). Returns: AttractionMap, values [C, h, w].
     """
     if not sigma_px > 0:
         raise ValueError(f"sigma_px must be positive, got {sigma_px}")
@@ -126,6 +131,9 @@ def attraction_map(edges: np.ndarray, sigma_px: float, levels: int = 4) -> Attra
             far_from = np.where(edges[c] >= level - 0.5 / levels, 0, 255).astype(np.uint8)
             if not np.any(far_from == 0):
                 continue
-            distance = cv2.distanceTransform(far_from, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+            distance = cv2.distanceTransform(far_from, cv2.DIST_L2, cv2.DIST_MASK_5)
             values[c] = np.maximum(values[c], (level * np.exp(-distance / sigma)).astype(np.float32))
+    if background > 0:
+        for c in range(channels):
+            values[c] -= cv2.GaussianBlur(values[c], (0, 0), background * sigma, borderType=cv2.BORDER_REPLICATE)
     return AttractionMap(values=values, scale=1.0 / factor, sigma_px=float(sigma_px))

@@ -14,13 +14,15 @@ angle) is compared with its own, and
 is positive only on the near side of an occluding contour (the side whose silhouette the camera
 sees as an image edge), and zero on flat ground seen at a grazing angle (where consecutive beams
 lie metres apart) and on concave creases. A neighbour missing inside the scanned field (sky, a
-surface that did not return) has disparity 0, so a pole against the sky is an edge; short gaps (a
-few lost returns) are bridged; beyond the first or last row, or towards a row too far away in
-elevation to say where the contour lies, nothing is known and that direction is skipped.
+surface that did not return) has disparity 0, so a pole against the sky is an edge, unless the
+point lies beyond half the cloud's reach (then the range limit may have ended the returns: the far
+end of a road is no contour); short gaps (a few lost returns) are bridged; beyond the first or
+last row, or towards a row too far away in elevation to say where the contour lies, nothing is
+known and that direction is skipped.
 
-Intensity edges are points whose reflectivity differs from a scan neighbour on the same surface
-(lane paint on asphalt, signs): strength = Michelson contrast |a - b| / (a + b), independent of
-the sensor's intensity unit.
+Intensity edges lie between two scan neighbours on one surface whose reflectivities differ (lane
+paint on asphalt, signs): strength = Michelson contrast |a - b| / (a + b), independent of the
+sensor's intensity unit; the edge point is their midpoint, the gap between them its span.
 
 Each edge point also carries the direction, across the scan, in which its disparity (or
 intensity) changes: projected into an image, it is the normal of the contour, to be matched with
@@ -61,6 +63,8 @@ class ScanNeighbours(NamedTuple):
         enough to compare (False on the first / last row and towards distant rows).
       azimuth, elevation: [N] float64 radians; range: [N] float64 metres.
       azimuth_step: [N] float64 radians, the typical azimuth spacing of the point's row.
+      row_below, row_above: [N] float64 radians, elevation spacing to the adjacent rows (the
+        azimuth step where there is none).
     """
 
     left: np.ndarray
@@ -73,6 +77,8 @@ class ScanNeighbours(NamedTuple):
     elevation: np.ndarray
     range: np.ndarray
     azimuth_step: np.ndarray
+    row_below: np.ndarray
+    row_above: np.ndarray
 
 
 class LidarEdges(NamedTuple):
@@ -83,6 +89,9 @@ class LidarEdges(NamedTuple):
       weights: [M] float32 in (0, 1], the edge strength.
       normals: [M, 3] float32, unit tangent of the viewing sphere (perpendicular to the ray) along
         which the point's disparity or intensity changes: the contour normal, LiDAR frame.
+      spans: [M, 3] float32, where the contour may lie: anywhere on points +- spans / 2 (the gap
+        between a depth edge's return and its far-side neighbour, or between the two returns of an
+        intensity edge), LiDAR frame, metres.
       is_depth: [M] bool, depth edge (else intensity edge).
       angular_step: float, the scan's median azimuth spacing, radians.
     """
@@ -90,6 +99,7 @@ class LidarEdges(NamedTuple):
     points: np.ndarray
     weights: np.ndarray
     normals: np.ndarray
+    spans: np.ndarray
     is_depth: np.ndarray
     angular_step: float
 
@@ -170,82 +180,113 @@ def scan_neighbours(points: np.ndarray) -> ScanNeighbours:
                 ok = ~found & (np.minimum(d_lo, d_hi) <= 1.5 * max(step[r], step[other]))
                 target[idx[ok]] = nearest[ok]
                 found |= ok
+    spacing = np.diff(row_elevation)
+    below = np.concatenate([[step[0]], spacing])
+    above = np.concatenate([spacing, [step[-1]]])
     return ScanNeighbours(left=left, right=right, down=down, up=up, known_down=known_down, known_up=known_up,
-                          azimuth=azimuth, elevation=elevation, range=distance, azimuth_step=step[row])
+                          azimuth=azimuth, elevation=elevation, range=distance, azimuth_step=step[row],
+                          row_below=below[row], row_above=above[row])
 
 
-def _across(values, angle, before, after, default_step, missing_value):
+def _across(values, angle, before, after, steps, missing_value):
     """A value and its neighbours on both sides along one scan direction.
 
     Args: values, angle: [N]; before / after: [N] neighbour indices (-1: nothing returned there,
-      read as missing_value one default_step away). Returns ([N] value before, [N] value after,
-      [N] angle offset before (< 0), [N] angle offset after (> 0)).
+      read as missing_value one scan step away); steps: ([N], [N]) those steps before and after.
+    Returns ([N] value before, [N] value after, [N] angle offset before (< 0), [N] after (> 0)).
     """
     a = np.where(before >= 0, values[before], missing_value)
     b = np.where(after >= 0, values[after], missing_value)
-    da = np.where(before >= 0, _wrap(angle[before] - angle), -default_step)
-    db = np.where(after >= 0, _wrap(angle[after] - angle), default_step)
+    da = np.where(before >= 0, _wrap(angle[before] - angle), -steps[0])
+    db = np.where(after >= 0, _wrap(angle[after] - angle), steps[1])
     # A neighbour at the point's own angle (a double return) gives no direction: one step instead.
     da = np.minimum(da, -1e-6)
     db = np.maximum(db, 1e-6)
     return a, b, da, db
 
 
-def _edge_terms(values, angle, before, after, default_step, missing_value, usable):
-    """Prediction from the two neighbours (linear in angle) and the slope across, [N] each."""
-    a, b, da, db = _across(values, angle, before, after, default_step, missing_value)
+def _edge_terms(values, angle, before, after, steps, missing_value, usable):
+    """Along one scan direction: the value predicted from the two neighbours (linear in angle), the
+    slope across, and the angle offset of the neighbour with the lower value. [N] each."""
+    a, b, da, db = _across(values, angle, before, after, steps, missing_value)
     predicted = a + (b - a) * (-da) / (db - da)
     slope = (b - a) / (db - da)
-    return np.where(usable, predicted, values), np.where(usable, slope, 0.0)
+    lower = np.where(a < b, da, db)
+    return np.where(usable, predicted, values), np.where(usable, slope, 0.0), np.where(usable, lower, 0.0)
 
 
-def depth_edge_strength(nb: ScanNeighbours) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Occluding-contour strength of every point and its disparity slopes across the scan.
+class DepthEdges(NamedTuple):
+    """Occluding-contour evidence per point, [N] arrays.
 
-    Returns: (strength [N] in [0, 1], slope along azimuth [N], slope along elevation [N]); the
-    slopes are d(disparity)/d(angle) from the directions that count as edges, 0 elsewhere.
+    Attributes:
+      strength: in [0, 1], the larger of the two scan directions'.
+      slope_azimuth, slope_elevation: d(disparity)/d(angle) along the directions that count as
+        edges (strength >= DEPTH_EDGE_MIN), 0 elsewhere.
+      offset_azimuth, offset_elevation: angle (radians) to the far-side neighbour along those
+        directions, 0 elsewhere. The contour lies somewhere between the point and that neighbour,
+        on average half way.
     """
+
+    strength: np.ndarray
+    slope_azimuth: np.ndarray
+    slope_elevation: np.ndarray
+    offset_azimuth: np.ndarray
+    offset_elevation: np.ndarray
+
+
+def depth_edge_strength(nb: ScanNeighbours) -> DepthEdges:
+    """Occluding-contour strength of every point (module docstring) and where its contour lies."""
     disparity = 1.0 / nb.range
-    always = np.ones(len(disparity), bool)
+    # Nothing returned reads as disparity 0 (nothing within reach), except next to points beyond
+    # half the cloud's reach, whose neighbours may have been lost to the range limit (the far end
+    # of a road is no contour): there it reads as the point's own disparity, no evidence.
+    reach = np.percentile(nb.range, 99.9)
+    nothing = np.where(nb.range < 0.5 * reach, 0.0, disparity)
     has_any_h = (nb.left >= 0) | (nb.right >= 0)
     has_any_v = (nb.down >= 0) | (nb.up >= 0)
-    pred_h, slope_h = _edge_terms(disparity, nb.azimuth, nb.left, nb.right, nb.azimuth_step, 0.0, always & has_any_h)
-    pred_v, slope_v = _edge_terms(disparity, nb.elevation, nb.down, nb.up, nb.azimuth_step, 0.0,
-                                  nb.known_down & nb.known_up & has_any_v)
+    along_row, across_rows = (nb.azimuth_step, nb.azimuth_step), (nb.row_below, nb.row_above)
+    pred_h, slope_h, far_h = _edge_terms(disparity, nb.azimuth, nb.left, nb.right, along_row, nothing,
+                                         has_any_h)
+    pred_v, slope_v, far_v = _edge_terms(disparity, nb.elevation, nb.down, nb.up, across_rows, nothing,
+                                         nb.known_down & nb.known_up & has_any_v)
     strength_h = np.clip(1.0 - pred_h / disparity, 0.0, 1.0)
     strength_v = np.clip(1.0 - pred_v / disparity, 0.0, 1.0)
-    strength = np.maximum(strength_h, strength_v)
-    return (strength, np.where(strength_h >= DEPTH_EDGE_MIN, slope_h, 0.0),
-            np.where(strength_v >= DEPTH_EDGE_MIN, slope_v, 0.0))
+    edge_h, edge_v = strength_h >= DEPTH_EDGE_MIN, strength_v >= DEPTH_EDGE_MIN
+    return DepthEdges(strength=np.maximum(strength_h, strength_v), slope_azimuth=np.where(edge_h, slope_h, 0.0),
+                      slope_elevation=np.where(edge_v, slope_v, 0.0), offset_azimuth=np.where(edge_h, far_h, 0.0),
+                      offset_elevation=np.where(edge_v, far_v, 0.0))
 
 
-def intensity_edge_strength(nb: ScanNeighbours, intensity: np.ndarray, depth_strength: np.ndarray
-                            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Reflectivity contrast of every point with its scan neighbours on the same surface.
+class IntensityEdges(NamedTuple):
+    """Pairs of scan neighbours on one surface whose reflectivities differ; the edge lies between.
 
-    A neighbour that is itself a depth edge, or any neighbour of a depth edge, is on another
-    surface and not compared. Args: intensity: [N] >= 0 return strengths (any unit);
-    depth_strength: [N] from depth_edge_strength. Returns: (contrast [N] in [0, 1], intensity slope
-    along azimuth [N], along elevation [N]) as in depth_edge_strength.
+    Attributes: first, second: [P] int point indices (second is the right or upper neighbour);
+    contrast: [P] in [INTENSITY_EDGE_MIN, 1].
+    """
+
+    first: np.ndarray
+    second: np.ndarray
+    contrast: np.ndarray
+
+
+def intensity_edge_pairs(nb: ScanNeighbours, intensity: np.ndarray, is_depth: np.ndarray) -> IntensityEdges:
+    """Neighbour pairs (along rows and across them) with reflectivity contrast |a - b| / (a + b) of
+    at least INTENSITY_EDGE_MIN, neither of them a depth edge (same surface).
+
+    Args: intensity: [N] >= 0 return strengths (any unit); is_depth: [N] bool depth edges.
     """
     intensity = np.maximum(np.asarray(intensity, np.float64), 0.0)
-    flat = depth_strength < DEPTH_EDGE_MIN
-    contrast = {}
-    for name, other in (("left", nb.left), ("right", nb.right), ("down", nb.down), ("up", nb.up)):
-        j = np.where(other >= 0, other, 0)
-        total = intensity + intensity[j]
-        c = np.abs(intensity - intensity[j]) / np.where(total > 0, total, 1.0)
-        contrast[name] = np.where((other >= 0) & flat & flat[j], c, 0.0)
-    # Only returned neighbours are compared: a missing one (0) is no evidence of paint.
-    left, right = np.where(nb.left >= 0, nb.left, -1), np.where(nb.right >= 0, nb.right, -1)
-    _, slope_h = _edge_terms(intensity, nb.azimuth, left, right, nb.azimuth_step, intensity, (left >= 0) & (right >= 0))
-    _, slope_v = _edge_terms(intensity, nb.elevation, nb.down, nb.up, nb.azimuth_step, intensity,
-                             (nb.down >= 0) & (nb.up >= 0))
-    strength_h = np.maximum(contrast["left"], contrast["right"])
-    strength_v = np.maximum(contrast["down"], contrast["up"])
-    strength = np.where(flat, np.maximum(strength_h, strength_v), 0.0)
-    return (strength, np.where(strength_h >= INTENSITY_EDGE_MIN, slope_h, 0.0),
-            np.where(strength_v >= INTENSITY_EDGE_MIN, slope_v, 0.0))
+    firsts, seconds, contrasts = [], [], []
+    for other in (nb.right, nb.up):
+        i = np.flatnonzero(other >= 0)
+        j = other[i]
+        total = intensity[i] + intensity[j]
+        contrast = np.abs(intensity[i] - intensity[j]) / np.where(total > 0, total, 1.0)
+        keep = (contrast >= INTENSITY_EDGE_MIN) & ~is_depth[i] & ~is_depth[j]
+        firsts.append(i[keep])
+        seconds.append(j[keep])
+        contrasts.append(contrast[keep])
+    return IntensityEdges(np.concatenate(firsts), np.concatenate(seconds), np.concatenate(contrasts))
 
 
 def _sphere_tangents(azimuth: np.ndarray, elevation: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -273,23 +314,35 @@ def lidar_edges(points: np.ndarray, use_intensity: bool = True, min_range: float
     points = points[keep]
     if len(points) < 3:
         return LidarEdges(np.zeros((0, 3), np.float32), np.zeros(0, np.float32), np.zeros((0, 3), np.float32),
-                          np.zeros(0, bool), float("nan"))
+                          np.zeros((0, 3), np.float32), np.zeros(0, bool), float("nan"))
     nb = scan_neighbours(points)
-    strength, slope_h, slope_v = depth_edge_strength(nb)
-    is_depth = strength >= DEPTH_EDGE_MIN
-    weights = np.where(is_depth, strength, 0.0)
-    if use_intensity and points.shape[1] == 4 and np.ptp(points[:, 3]) > 0:
-        contrast, i_slope_h, i_slope_v = intensity_edge_strength(nb, points[:, 3], strength)
-        is_intensity = ~is_depth & (contrast >= INTENSITY_EDGE_MIN)
-        weights = np.where(is_intensity, contrast, weights)
-        slope_h = np.where(is_intensity, i_slope_h, slope_h)
-        slope_v = np.where(is_intensity, i_slope_v, slope_v)
+    depth = depth_edge_strength(nb)
+    is_depth = depth.strength >= DEPTH_EDGE_MIN
     along_azimuth, along_elevation = _sphere_tangents(nb.azimuth, nb.elevation)
+    rays = points[:, :3] / nb.range[:, None]
+    # A depth edge point is the last return on the near surface: its contour lies somewhere between
+    # it and the far-side neighbour (a beam spacing away, for horizontal contours). The point is moved
+    # half way there, at its own range, and the chord across the gap is kept as its span.
+    gap = (depth.offset_azimuth * np.cos(nb.elevation))[:, None] * along_azimuth \
+        + depth.offset_elevation[:, None] * along_elevation
+    moved = rays + 0.5 * gap
+    moved = moved / np.linalg.norm(moved, axis=1, keepdims=True) * nb.range[:, None]
     # d/d(azimuth) moves cos(elevation) as far over the sphere as d/d(elevation).
-    normals = (slope_h / np.cos(nb.elevation))[:, None] * along_azimuth + slope_v[:, None] * along_elevation
-    length = np.linalg.norm(normals, axis=1)
-    selected = (weights > 0) & (length > 0)
-    normals = normals[selected] / length[selected, None]
-    return LidarEdges(points=points[selected, :3].astype(np.float32), weights=weights[selected].astype(np.float32),
-                      normals=normals.astype(np.float32), is_depth=is_depth[selected],
+    normals = (depth.slope_azimuth / np.cos(nb.elevation))[:, None] * along_azimuth \
+        + depth.slope_elevation[:, None] * along_elevation
+    selected = is_depth & (np.linalg.norm(normals, axis=1) > 0)
+    parts = [(moved[selected], depth.strength[selected], normals[selected], (gap * nb.range[:, None])[selected],
+              np.ones(selected.sum(), bool))]
+    if use_intensity and points.shape[1] == 4 and np.ptp(points[:, 3]) > 0:
+        pairs = intensity_edge_pairs(nb, points[:, 3], is_depth)
+        a, b = points[pairs.first, :3], points[pairs.second, :3]
+        middle = 0.5 * (a + b)
+        across = rays[pairs.second] - rays[pairs.first]
+        direction = middle / np.linalg.norm(middle, axis=1, keepdims=True)
+        across = across - np.sum(across * direction, axis=1, keepdims=True) * direction
+        parts.append((middle, pairs.contrast, across, b - a, np.zeros(len(middle), bool)))
+    points, weights, normals, spans, kinds = (np.concatenate(column) for column in zip(*parts))
+    normals = normals / np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-12)
+    return LidarEdges(points=points.astype(np.float32), weights=weights.astype(np.float32),
+                      normals=normals.astype(np.float32), spans=spans.astype(np.float32), is_depth=kinds,
                       angular_step=float(np.median(nb.azimuth_step)))

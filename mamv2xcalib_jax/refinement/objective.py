@@ -2,15 +2,18 @@
 
 Every function is jit-, vmap- and grad-safe. Each LiDAR edge point is projected and samples an
 image's attraction map bilinearly (a soft splat: the value and its gradient move continuously with
-the projection), weighted by its edge strength. A frame's score is
+the projection), in the map's channel for the image orientation of the point's contour normal,
+weighted by its edge strength. A frame's score is
 
-    S = sum_i w_i v_i A(pi(K p_i)) / sum_i w_i   in [0, 1],
+    S = sum_i w_i v_i A(pi(K p_i)) / sum_i w_i   in [-1, 1],
 
 with v_i a visibility that fades from 1 to 0 as a point nears the camera plane (points behind the
-camera count 0, their pixels are never formed) and A = 0 outside the image. The map is bounded, so
-each point contributes at most its weight: a LiDAR edge with no image edge near it (an outlier)
-costs a constant, it cannot drag the rotation; and the normaliser is fixed, so turning points out
-of view never raises the score.
+camera count 0, their pixels are never formed) and A = 0 outside the image. The maps of
+``image_features.attraction_map`` are edge attraction minus its local mean, so a point scores
+above 0 only when it is closer to an edge than chance. Robust by construction: the map is
+bounded, so a LiDAR edge with no image edge near it (an outlier) adds a bounded, nearly constant
+term and cannot drag the rotation; the normaliser is fixed, so turning points out of view (to 0,
+chance level) never pays.
 
 Rotations: the correction R_c is left-multiplied onto the extrinsic and turns the camera frame
 about the camera centre, as the architecture notes define the perturbation (T_init = dT T_LC):
@@ -39,12 +42,14 @@ class EdgePoints(NamedTuple):
     Attributes:
       points: [F, N, 3] camera frame of the initial extrinsic.
       normals: [F, N, 3] unit contour normals (perpendicular to the ray), same frame.
+      spans: [F, N, 3] the contour lies somewhere on points +- spans / 2 (0: at the point).
       weights: [F, N] edge strengths, 0 for padding.
       intrinsics: [F, 3, 3] K of the full-resolution (undistorted) image.
     """
 
     points: jax.Array
     normals: jax.Array
+    spans: jax.Array
     weights: jax.Array
     intrinsics: jax.Array
 
@@ -110,14 +115,17 @@ def contour_channel(points_cam: jax.Array, normals: jax.Array, K: jax.Array, cha
     return jnp.mod(jnp.round(angle / (jnp.pi / channels)), channels).astype(jnp.int32)
 
 
-def frame_score(points_cam: jax.Array, normals: jax.Array, weights: jax.Array, K: jax.Array, values: jax.Array,
-                map_scale: float | jax.Array = 1.0, min_depth: float = 0.5) -> jax.Array:
-    """Weighted mean attraction of one frame's edge points, in [0, 1] (module docstring).
+def frame_score(points_cam: jax.Array, normals: jax.Array, spans: jax.Array, weights: jax.Array, K: jax.Array,
+                values: jax.Array, map_scale: float | jax.Array = 1.0, min_depth: float = 0.5) -> jax.Array:
+    """Weighted mean attraction of one frame's edge points, in [-1, 1] (module docstring).
 
-    Each point reads the orientation channel of its projected contour normal.
+    Each point reads the orientation channel of its projected contour normal. A point whose contour
+    may lie anywhere across a gap (``spans``: a depth edge between two distant beams) scores the
+    best of the gap's centre and ends, so an image edge anywhere in the gap counts in full and no
+    position inside it is favoured.
     Args:
       points_cam: [N, 3] camera frame (apply your own rotation / extrinsic first).
-      normals: [N, 3] contour normals, same frame (rotated with the points).
+      normals, spans: [N, 3] contour normals and spans, same frame (rotated with the points).
       weights: [N] >= 0 edge strengths (0 for padding).
       K: [3, 3] intrinsics of the full-resolution image.
       values: [C, h, w] attraction maps by orientation channel; map_scale: map pixels per image
@@ -125,11 +133,16 @@ def frame_score(points_cam: jax.Array, normals: jax.Array, weights: jax.Array, K
       min_depth: metres, see ``visibility``.
     Returns: scalar.
     """
-    pixels, depth = project_points(points_cam, K)
     channel = contour_channel(points_cam, normals, K, values.shape[0])
-    # Behind the camera the pixel is meaningless: park it outside the map (value 0, gradient 0).
-    pixels = jnp.where((depth > 0)[..., None], jnp.clip(pixels * map_scale, -1e6, 1e6), -1e6)
-    attraction = sample_map(values, pixels, channel) * visibility(depth, min_depth)
+
+    def attraction_at(points):
+        pixels, depth = project_points(points, K)
+        # Behind the camera the pixel is meaningless: park it outside the map (value 0, gradient 0).
+        pixels = jnp.where((depth > 0)[..., None], jnp.clip(pixels * map_scale, -1e6, 1e6), -1e6)
+        return sample_map(values, pixels, channel) * visibility(depth, min_depth)
+
+    attraction = jnp.maximum(attraction_at(points_cam),
+                             jnp.maximum(attraction_at(points_cam - 0.5 * spans), attraction_at(points_cam + 0.5 * spans)))
     total = jnp.maximum(jnp.sum(weights), 1e-12)
     return jnp.sum(weights * attraction) / total
 
@@ -145,14 +158,13 @@ def camera_score(correction: jax.Array, edges: EdgePoints, maps: jax.Array, map_
         map_scale: their pixels per image pixel.
     Returns: (mean over frames, scalar; per-frame scores, [F]).
     """
-    rotated = rotate_points(correction, edges.points)
-    normals = rotate_points(correction, edges.normals)
-    per_frame = jax.vmap(frame_score, in_axes=(0, 0, 0, 0, 0, None, None))(
-        rotated, normals, edges.weights, edges.intrinsics, maps, map_scale, min_depth)
+    rotated, normals, spans = (rotate_points(correction, a) for a in (edges.points, edges.normals, edges.spans))
+    per_frame = jax.vmap(frame_score, in_axes=(0, 0, 0, 0, 0, 0, None, None))(
+        rotated, normals, spans, edges.weights, edges.intrinsics, maps, map_scale, min_depth)
     return jnp.mean(per_frame), per_frame
 
 
 def camera_loss(correction: jax.Array, edges: EdgePoints, maps: jax.Array, map_scale: float | jax.Array = 1.0,
                 min_depth: float = 0.5) -> jax.Array:
-    """1 - camera_score: a loss in [0, 1] to minimise. Same arguments; returns a scalar."""
-    return 1.0 - camera_score(correction, edges, maps, map_scale, min_depth)[0]
+    """-camera_score, a loss to minimise (in [-1, 1]). Same arguments; returns a scalar."""
+    return -camera_score(correction, edges, maps, map_scale, min_depth)[0]

@@ -39,11 +39,12 @@ class RefineConfig:
     Attributes:
       search_deg: half-width of the coarse search per axis (0: no search, gradient steps only).
       sigmas_deg: attraction decay lengths, coarse to fine; the search runs on the first, with a
-        grid step equal to it.
+        grid step equal to it. None: from the data (``targets.default_sigmas``).
       steps: Adam steps per scale.
       learning_rate: Adam step size as a fraction of each scale's sigma.
       keep: candidates kept from the search for gradient refinement.
       max_points: edge points per frame.
+      search_points: the leading (random) share of them scored in the search.
       orientation_bins: orientation channels matched between image and LiDAR edges (1: none).
       use_intensity: use LiDAR intensity edges besides depth edges.
       batch: candidates scored at once in the search (memory bound).
@@ -51,11 +52,12 @@ class RefineConfig:
     """
 
     search_deg: float = 6.0
-    sigmas_deg: tuple[float, ...] = (1.0, 0.5, 0.25, 0.125)
+    sigmas_deg: tuple[float, ...] | None = None
     steps: int = 40
     learning_rate: float = 0.25
     keep: int = 8
-    max_points: int = 8192
+    max_points: int = 4096
+    search_points: int = 1024
     orientation_bins: int = 4
     use_intensity: bool = True
     batch: int = 64
@@ -138,8 +140,8 @@ def refine_targets(targets: CameraTargets, config: RefineConfig = RefineConfig()
                    focal: float | None = None) -> tuple[np.ndarray, dict]:
     """Search and refine on prepared targets (see the module docstring).
 
-    Args: targets: from ``build_targets`` with sigmas = config.sigmas_deg; focal: pixels, for the
-      roll step of the search (default: the first frame's fx).
+    Args: targets: from ``build_targets`` with search = config.search_deg (in radians); focal:
+      pixels, for the roll step of the search (default: the first frame's fx).
     Returns: (rotation vector [3] float64 of the best correction, details dict with 'iterations',
       'candidates').
     """
@@ -148,29 +150,32 @@ def refine_targets(targets: CameraTargets, config: RefineConfig = RefineConfig()
     focal = float(K[0, 0]) if focal is None else focal
     height, width = targets.image_size
     half_diagonal = 0.5 * float(np.hypot(height, width))
-    step = np.deg2rad(config.sigmas_deg[0])
+    step = targets.sigmas[0]
     search = np.deg2rad(config.search_deg)
     if search > 0:
         roll_step = step * max(1.0, focal / half_diagonal)
         grid = search_grid(search, step, roll_step)
-        scores = np.asarray(score_candidates(jnp.asarray(grid), edges, targets.maps[0], targets.map_scales[0], config.batch))
+        leading = slice(0, config.search_points)
+        subset = EdgePoints(edges.points[:, leading], edges.normals[:, leading], edges.spans[:, leading],
+                            edges.weights[:, leading], edges.intrinsics)
+        scores = np.asarray(score_candidates(jnp.asarray(grid), subset, targets.maps[0], targets.map_scales[0], config.batch))
         separation = 1.5 * np.array([step, step, roll_step])
         starts = grid[_distinct_best(grid, scores, config.keep, separation)]
     else:
         grid = np.zeros((1, 3), np.float32)
         starts = grid
     rotvecs = jnp.asarray(starts)
-    for s, sigma in enumerate(np.deg2rad(config.sigmas_deg)):
+    for s, sigma in enumerate(targets.sigmas):
         rotvecs = ascend(rotvecs, edges, targets.maps[s], targets.map_scales[s],
                          float(config.learning_rate * sigma), config.steps)
     final = np.asarray(score_candidates(rotvecs, edges, targets.maps[-1], targets.map_scales[-1], config.batch))
     best = int(np.argmax(final))
-    return np.asarray(rotvecs[best], np.float64), {"iterations": config.steps * len(config.sigmas_deg),
+    return np.asarray(rotvecs[best], np.float64), {"iterations": config.steps * len(targets.sigmas),
                                                      "candidates": int(len(grid))}
 
 
 def _check_config(config: RefineConfig) -> None:
-    if not config.sigmas_deg or any(not s > 0 for s in config.sigmas_deg):
+    if config.sigmas_deg is not None and (not config.sigmas_deg or any(not s > 0 for s in config.sigmas_deg)):
         raise ValueError(f"sigmas_deg must be positive angles, got {config.sigmas_deg}")
     if config.search_deg < 0 or config.steps < 0 or config.keep < 1 or config.max_points < 1:
         raise ValueError(f"invalid RefineConfig {config}")
@@ -189,11 +194,9 @@ def refine_rotation(frames: Sequence[CameraFrame], config: RefineConfig = Refine
     """
     _check_config(config)
     start = time.perf_counter()
-    sigmas = tuple(float(np.deg2rad(s)) for s in config.sigmas_deg)
-    # Points a correction within the search box (and a coarse decay length) may bring into view.
-    margin = float(np.deg2rad(np.sqrt(3.0) * config.search_deg + 2.0 * config.sigmas_deg[0]))
-    targets = build_targets(frames, sigmas, margin, config.max_points, config.orientation_bins,
-                            config.use_intensity, config.seed)
+    sigmas = None if config.sigmas_deg is None else tuple(float(np.deg2rad(s)) for s in config.sigmas_deg)
+    targets = build_targets(frames, float(np.deg2rad(config.search_deg)), sigmas, config.max_points,
+                            config.orientation_bins, config.use_intensity, config.seed)
     rotvec, details = refine_targets(targets, config)
     correction = np.asarray(axis_angle_to_matrix(jnp.asarray(rotvec, jnp.float32)), np.float64)
     identity = jnp.eye(3, dtype=jnp.float32)

@@ -14,7 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from mamv2xcalib_jax.refinement.image_features import attraction_map, image_edges, orientation_channels, undistort_image
-from mamv2xcalib_jax.refinement.lidar_features import lidar_edges
+from mamv2xcalib_jax.refinement.lidar_features import LidarEdges, lidar_edges
 from mamv2xcalib_jax.refinement.objective import EdgePoints
 
 
@@ -100,38 +100,62 @@ def _in_search_cone(points_cam: np.ndarray, K: np.ndarray, height: int, width: i
             & (vertical > top - margin) & (vertical < bottom + margin))
 
 
-def frame_edge_points(frame: CameraFrame, margin: float, max_points: int, rng: np.random.Generator,
-                      use_intensity: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
-    """Edge points of one frame in its initial camera frame, those a correction within ``margin``
-    radians can bring into view, at most ``max_points`` (drawn with probability by weight).
-
-    Returns: (points [M, 3], normals [M, 3], weights [M], LiDAR azimuth step in radians).
+def frame_edge_points(frame: CameraFrame, edges: LidarEdges, margin: float, max_points: int,
+                      rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A frame's LiDAR edges in its initial camera frame: those a correction within ``margin``
+    radians can bring into view, at most ``max_points`` (drawn with probability by weight), in
+    random order. Returns: (points [M, 3], normals [M, 3], spans [M, 3], weights [M]).
     """
-    edges = lidar_edges(frame.points, use_intensity=use_intensity)
     T = np.asarray(frame.lidar_to_camera, np.float64)
     points = edges.points.astype(np.float64) @ T[:3, :3].T + T[:3, 3]
     normals = edges.normals.astype(np.float64) @ T[:3, :3].T
+    spans = edges.spans.astype(np.float64) @ T[:3, :3].T
     height, width = np.asarray(frame.image).shape[:2]
     keep = np.flatnonzero(_in_search_cone(points, np.asarray(frame.intrinsics, np.float64), height, width, margin))
     if len(keep) > max_points:
         p = edges.weights[keep].astype(np.float64)
-        keep = np.sort(rng.choice(keep, size=max_points, replace=False, p=p / p.sum()))
-    return points[keep], normals[keep], edges.weights[keep], edges.angular_step
+        keep = rng.choice(keep, size=max_points, replace=False, p=p / p.sum())
+    else:
+        keep = rng.permutation(keep)
+    # In random order, so that any leading slice is a fair subsample.
+    return points[keep], normals[keep], spans[keep], edges.weights[keep]
 
 
-def build_targets(frames: Sequence[CameraFrame], sigmas: Sequence[float], margin: float, max_points: int = 8192,
-                  orientation_bins: int = 4, use_intensity: bool = True, seed: int = 0) -> CameraTargets:
+def default_sigmas(search: float, angular_step: float, focal: float) -> tuple[float, ...]:
+    """Attraction decay lengths, coarse to fine, radians, from the data alone.
+
+    The finest is half the LiDAR's angular step (an edge point lies within half a step of its
+    contour) but at least 2 pixels; the coarsest is a sixth of the search half-width (the search
+    grid, one step per coarsest sigma, is then 13 steps wide) and at least twice the finest; the
+    scales in between halve.
+    Args: search: radians; angular_step: radians (nan: unknown, 2 pixels used); focal: pixels.
+    """
+    finest = 2.0 / focal
+    if np.isfinite(angular_step):
+        finest = max(finest, 0.5 * angular_step)
+    sigmas = [max(search / 6.0, 2.0 * finest)]
+    while sigmas[-1] / 2.0 >= finest * 0.999:
+        sigmas.append(sigmas[-1] / 2.0)
+    return tuple(float(s) for s in sigmas)
+
+
+def build_targets(frames: Sequence[CameraFrame], search: float, sigmas: Sequence[float] | None = None,
+                  max_points: int = 4096, orientation_bins: int = 4, use_intensity: bool = True,
+                  seed: int = 0) -> CameraTargets:
     """Edge points and attraction maps of a camera's frames (one image size for all frames).
 
     Args:
       frames: F CameraFrames.
-      sigmas: S attraction decay lengths, radians of view, coarse to fine (pixels = sigma * fx).
-      margin: radians, how far the corrections to be tried may turn the view (selects the points).
-      max_points: per frame; the edge arrays are padded to the largest frame's count.
+      search: radians, the largest correction per axis to be tried: it selects the edge points
+        that such a correction may bring into view.
+      sigmas: S attraction decay lengths, radians of view, coarse to fine (pixels = sigma * focal);
+        None: ``default_sigmas``.
+      max_points: per frame; the edge arrays are padded to it (one shape, one compilation).
       orientation_bins: orientation channels of the maps (1: orientation ignored).
       use_intensity: also use LiDAR intensity edges.
       seed: for the subsampling of edge points.
     Returns: CameraTargets.
+    Raises: ValueError naming the frame and field for bad shapes or NaN / inf input.
     """
     if not frames:
         raise ValueError("no frames given")
@@ -141,26 +165,33 @@ def build_targets(frames: Sequence[CameraFrame], sigmas: Sequence[float], margin
     if len(sizes) != 1:
         raise ValueError(f"all frames of a camera must share one image size, got {sorted(sizes)}")
     (height, width), = sizes
+    # One camera: the first frame's focal length turns angles into pixels for all (one map size).
+    K0 = np.asarray(frames[0].intrinsics, np.float64)
+    focal = float(np.sqrt(K0[0, 0] * K0[1, 1]))
+    edges = [lidar_edges(frame.points, use_intensity=use_intensity) for frame in frames]
+    steps = [e.angular_step for e in edges if np.isfinite(e.angular_step)]
+    step = float(np.median(steps)) if steps else float("nan")
+    sigmas = default_sigmas(search, step, focal) if sigmas is None else tuple(float(s) for s in sigmas)
+    # A point may enter the view when turned by up to the search box's diagonal, and its attraction
+    # reaches a few coarse decay lengths further.
+    margin = float(np.sqrt(3.0) * search + 2.0 * sigmas[0])
     rng = np.random.default_rng(seed)
-    per_frame = [frame_edge_points(frame, margin, max_points, rng, use_intensity) for frame in frames]
-    count = max(1, max(len(p[0]) for p in per_frame))
+    per_frame = [frame_edge_points(frame, e, margin, max_points, rng) for frame, e in zip(frames, edges)]
+    count = max_points
     points = np.zeros((len(frames), count, 3), np.float32)
     normals = np.zeros((len(frames), count, 3), np.float32)
+    spans = np.zeros((len(frames), count, 3), np.float32)
     weights = np.zeros((len(frames), count), np.float32)
-    for f, (p, n, w, _) in enumerate(per_frame):
-        points[f, :len(p)], normals[f, :len(p)], weights[f, :len(p)] = p, n, w
+    for f, (p, n, g, w) in enumerate(per_frame):
+        points[f, :len(p)], normals[f, :len(p)], spans[f, :len(p)], weights[f, :len(p)] = p, n, g, w
         # Padding sits on the optical axis with weight 0, well in front of the camera.
         points[f, len(p):] = (0.0, 0.0, 10.0)
     maps = [[] for _ in sigmas]
     scales = [None] * len(sigmas)
-    # One camera: the first frame's focal length turns angles into pixels for all (one map size).
-    K0 = np.asarray(frames[0].intrinsics, np.float64)
-    focal = float(np.sqrt(K0[0, 0] * K0[1, 1]))
-    for f, frame in enumerate(frames):
+    # Blur away image detail finer than the scan can resolve (half its angular step).
+    smoothing = max(1.0, 0.5 * step * focal) if np.isfinite(step) else 1.0
+    for frame in frames:
         K = np.asarray(frame.intrinsics, np.float64)
-        step = per_frame[f][3]
-        # Blur away image detail finer than the scan can resolve (half its angular step).
-        smoothing = max(1.0, 0.5 * step * focal) if np.isfinite(step) else 1.0
         edges = image_edges(undistort_image(np.asarray(frame.image), K, frame.distortion), smoothing)
         channels = orientation_channels(edges, orientation_bins)
         for s, sigma in enumerate(sigmas):
@@ -168,8 +199,8 @@ def build_targets(frames: Sequence[CameraFrame], sigmas: Sequence[float], margin
             maps[s].append(attraction.values)
             scales[s] = attraction.scale
     intrinsics = np.stack([np.asarray(frame.intrinsics, np.float32) for frame in frames])
-    edge_points = EdgePoints(points=jnp.asarray(points), normals=jnp.asarray(normals), weights=jnp.asarray(weights),
-                             intrinsics=jnp.asarray(intrinsics))
+    edge_points = EdgePoints(points=jnp.asarray(points), normals=jnp.asarray(normals), spans=jnp.asarray(spans),
+                             weights=jnp.asarray(weights), intrinsics=jnp.asarray(intrinsics))
     return CameraTargets(edges=edge_points, maps=tuple(jnp.asarray(np.stack(m)) for m in maps),
                          map_scales=tuple(float(s) for s in scales), sigmas=tuple(float(s) for s in sigmas),
                          image_size=(int(height), int(width)))

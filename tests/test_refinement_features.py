@@ -1,0 +1,232 @@
+"""LiDAR edges on constructed scans with known depth steps, and image edges / attraction maps on
+known images."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from mamv2xcalib_jax.refinement.image_features import (
+    attraction_map,
+    image_edges,
+    orientation_channels,
+    undistort_image,
+)
+from mamv2xcalib_jax.refinement.lidar_features import DEPTH_EDGE_MIN, lidar_edges, scan_neighbours
+from mamv2xcalib_jax.refinement.targets import CameraFrame, build_targets, check_frame, default_sigmas
+
+STEP = np.deg2rad(0.25)
+
+
+def spinning_scan(range_fn, beams=16, elevation_deg=(-10.0, 5.0), intensity_fn=None):
+    """Points of a spinning LiDAR whose return along (azimuth, elevation) is range_fn(az, el) metres
+    (nan: nothing returned). Returns [N, 4] float64 and the (azimuth, elevation) of each point."""
+    azimuth = np.arange(-np.pi, np.pi, STEP)
+    elevation = np.deg2rad(np.linspace(*elevation_deg, beams))
+    az, el = (a.reshape(-1) for a in np.meshgrid(azimuth, elevation, indexing="ij"))
+    r = range_fn(az, el)
+    keep = np.isfinite(r)
+    az, el, r = az[keep], el[keep], r[keep]
+    xyz = np.stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)], -1) * r[:, None]
+    intensity = np.full(len(r), 20.0) if intensity_fn is None else intensity_fn(az, el)
+    return np.concatenate([xyz, intensity[:, None]], axis=1), az, el
+
+
+def panel(az, el):
+    """A wall at 20 m all round, and a near panel at 10 m for azimuth in [10, 20) degrees."""
+    near = (az >= np.deg2rad(10) - 1e-9) & (az < np.deg2rad(20) - 1e-9)
+    return np.where(near, 10.0, 20.0)
+
+
+def test_scan_rows_follow_the_beams_and_neighbours_the_azimuth():
+    points, az, el = spinning_scan(panel)
+    nb = scan_neighbours(points)
+    # The right neighbour is one azimuth step on, on the same beam (cyclic at +-180 deg).
+    j = nb.right
+    assert np.all(j >= 0)
+    np.testing.assert_allclose(np.mod(az[j] - az, 2 * np.pi), STEP, atol=1e-9)
+    np.testing.assert_allclose(el[j], el, atol=1e-12)
+    # Beams 1 deg apart (4 steps) are close enough to compare: up is the next beam, same azimuth.
+    assert np.all(nb.known_up[el < el.max()]) and not np.any(nb.known_up[el == el.max()])
+    up = nb.up[el < el.max()]
+    np.testing.assert_allclose(el[up] - el[el < el.max()], np.deg2rad(1.0), atol=1e-9)
+
+
+def test_depth_edges_are_the_near_side_of_a_range_step():
+    points, az, el = spinning_scan(panel)
+    edges = lidar_edges(points, use_intensity=False)
+    direction = np.arctan2(edges.points[:, 1], edges.points[:, 0])
+    distance = np.linalg.norm(edges.points, axis=1)
+    # Exactly the first and the last panel column, on every beam, nothing else.
+    assert len(edges.points) == 2 * 16
+    np.testing.assert_allclose(distance, 10.0, rtol=1e-5)
+    first, last = np.deg2rad(10), np.deg2rad(20) - STEP
+    # Each is moved half a step towards the wall behind it, where its contour lies on average.
+    expected = np.where(np.abs(direction - first) < STEP, first - STEP / 2, last + STEP / 2)
+    np.testing.assert_allclose(direction, expected, atol=1e-5)
+    # One-sided step from disparity 1/10 to 1/20: strength (1 - 0.75) = 0.25.
+    np.testing.assert_allclose(edges.weights, 0.25, atol=1e-5)
+    assert np.all(edges.is_depth)
+    # The contour normal runs along the azimuth (perpendicular to the vertical panel edge).
+    tangent = np.stack([-np.sin(direction), np.cos(direction), np.zeros_like(direction)], -1)
+    np.testing.assert_allclose(np.abs(np.sum(edges.normals * tangent, axis=1)), 1.0, atol=1e-3)
+
+
+def test_flat_ground_at_a_grazing_angle_has_no_depth_edges():
+    # Beams 0.5 deg apart hit the ground metres apart, yet disparity is smooth across them.
+    height = 1.7
+    points, _, el = spinning_scan(lambda az, el: height / np.sin(-el), beams=31, elevation_deg=(-20.0, -5.0))
+    assert np.ptp(np.linalg.norm(points[:, :3], axis=1)) > 10
+    edges = lidar_edges(points, use_intensity=False)
+    assert len(edges.points) == 0
+
+
+def test_a_pole_against_the_sky_is_an_edge_but_lost_returns_are_bridged():
+    def scene(az, el):
+        pole = np.abs(az - np.deg2rad(30)) < 1.6 * STEP  # three columns wide
+        wall = np.full(az.shape, 25.0)
+        # Above the horizon only the pole returns; one lost return on the wall is bridged.
+        lost = (np.abs(az - np.deg2rad(-40)) < STEP / 2) & (el < 0)
+        return np.where(pole, 8.0, np.where((el < 0) & ~lost, wall, np.nan))
+
+    points, az, el = spinning_scan(scene)
+    edges = lidar_edges(points, use_intensity=False)
+    direction = np.arctan2(edges.points[:, 1], edges.points[:, 0])
+    elevation = np.arcsin(edges.points[:, 2] / np.linalg.norm(edges.points, axis=1))
+    upper = elevation > np.deg2rad(-0.5)
+    # Above the horizon only the pole's columns are edges, with the sky on their sides.
+    assert np.all(np.abs(direction[upper] - np.deg2rad(30)) < 2.5 * STEP)
+    assert upper.sum() >= 2 * 5
+    # The wall's top beam is an edge (sky above it) but the lost return below it made none.
+    below_top = elevation < np.deg2rad(-1.5)
+    assert not np.any(below_top & (np.abs(direction - np.deg2rad(-40)) < 3 * STEP))
+    assert np.all(np.abs(elevation[~upper & ~below_top] - np.deg2rad(-1.0)) <= STEP / 2 + 1e-5)
+
+
+def test_intensity_edges_at_the_border_of_a_painted_stripe():
+    stripe = lambda az, el: np.where((az >= np.deg2rad(40) - 1e-9) & (az < np.deg2rad(41) - 1e-9), 180.0, 20.0)
+    points, _, _ = spinning_scan(lambda az, el: np.full(az.shape, 20.0), intensity_fn=stripe)
+    edges = lidar_edges(points)
+    direction = np.rad2deg(np.arctan2(edges.points[:, 1], edges.points[:, 0]))
+    assert not np.any(edges.is_depth) and len(edges.points) == 4 * 16
+    # The two columns on each side of both borders, contrast (180 - 20) / (180 + 20) = 0.8.
+    np.testing.assert_allclose(np.sort(np.unique(np.round(direction, 2))), [39.75, 40.0, 40.75, 41.0], atol=1e-3)
+    np.testing.assert_allclose(edges.weights, 0.8, atol=1e-5)
+
+
+def test_lidar_edges_reject_bad_shapes_and_skip_non_finite_rows():
+    with pytest.raises(ValueError, match="points must be"):
+        lidar_edges(np.zeros((10, 5)))
+    points, _, _ = spinning_scan(panel)
+    with_nan = np.concatenate([points, np.full((3, 4), np.nan)])
+    assert len(lidar_edges(with_nan).points) == len(lidar_edges(points).points)
+    assert DEPTH_EDGE_MIN > 0
+
+
+def square_image(size=64, lo=40, hi=200):
+    image = np.full((size, size), lo, np.uint8)
+    image[16:48, 16:48] = hi
+    return image
+
+
+def test_image_edges_of_a_square_lie_on_its_outline_with_their_orientation():
+    edges = image_edges(square_image(), smoothing_px=1.0)
+    assert edges.strength.shape == (64, 64) and edges.strength.dtype == np.float32
+    assert edges.strength[32, 15:17].max() > 0.9 and edges.strength[15:17, 32].max() > 0.9
+    assert edges.strength[32, 32] < 0.01 and edges.strength[3, 3] < 0.01
+    # The left border's gradient runs along x (angle 0), the top border's along y (pi / 2).
+    np.testing.assert_allclose(edges.orientation[32, 16] % np.pi, 0.0, atol=1e-3)
+    np.testing.assert_allclose(edges.orientation[16, 32], np.pi / 2, atol=1e-3)
+
+
+def test_orientation_channels_split_the_strength_by_direction():
+    edges = image_edges(square_image(), 1.0)
+    channels = orientation_channels(edges, 4)
+    assert channels.shape == (4, 64, 64)
+    # cos^2 weights over 4 evenly spaced bins sum to 2.
+    np.testing.assert_allclose(channels.sum(axis=0), 2 * edges.strength, atol=1e-5)
+    assert channels[0, 32, 16] > 0.9 and channels[2, 32, 16] < 1e-3
+    np.testing.assert_array_equal(orientation_channels(edges, 1)[0], edges.strength)
+
+
+def test_attraction_decays_exponentially_with_distance_to_an_edge():
+    edges = np.zeros((1, 50, 60), np.float32)
+    edges[0, 20, 30] = 1.0
+    sigma = 2.0
+    got = attraction_map(edges, sigma, background=0.0)
+    assert got.scale == 1.0
+    rows, cols = np.mgrid[0:50, 0:60]
+    want = np.exp(-np.hypot(rows - 20, cols - 30) / sigma)
+    np.testing.assert_allclose(got.values[0], want, atol=0.02)
+
+
+def test_coarse_attraction_maps_are_stored_downsampled():
+    edges = np.zeros((2, 100, 150), np.float32)
+    edges[:, 50, 75] = 1.0
+    got = attraction_map(edges, sigma_px=20.0)
+    factor = round(1 / got.scale)
+    assert factor > 1 and got.values.shape == (2, -(-100 // factor), -(-150 // factor))
+    with pytest.raises(ValueError, match="sigma_px"):
+        attraction_map(edges, 0.0)
+
+
+def test_background_removes_what_dense_texture_gives_by_chance():
+    texture = np.zeros((200, 200), np.uint8)
+    texture[:, :100] = ((np.indices((200, 100)).sum(axis=0) // 3) % 2 * 255).astype(np.uint8)  # fine checkerboard
+    texture[:, 150:] = 255  # one isolated step edge at column 150
+    channels = image_edges(texture, 1.0).strength[None]
+    raw = attraction_map(channels, 4.0, background=0.0).values[0]
+    centred = attraction_map(channels, 4.0).values[0]
+    assert raw[100, 30:70].mean() > 0.5  # texture attracts everywhere...
+    assert abs(centred[100, 30:70].mean()) < 0.1  # ...no better than chance once centred
+    assert centred[100, 149:151].max() > 0.5  # while an isolated edge still stands out
+    assert centred.min() >= -1.0 and centred.max() <= 1.0
+
+
+def test_undistort_image_moves_a_point_to_its_pinhole_pixel():
+    K = np.array([[300.0, 0, 200], [0, 300.0, 150], [0, 0, 1]])
+    D = np.array([-0.2, 0.05, 0.001, -0.002])
+    point = np.array([[0.35, 0.25, 1.0]])
+    distorted = cv2.projectPoints(point, np.zeros(3), np.zeros(3), K, D)[0].reshape(2)
+    image = np.zeros((300, 400), np.float32)
+    cv2.circle(image, tuple(np.round(distorted * 16).astype(int)), 3 * 16, 1.0, -1, cv2.LINE_AA, shift=4)
+    undistorted = undistort_image(image, K, D)
+    rows, cols = np.indices(undistorted.shape)
+    centroid = np.array([(cols * undistorted).sum(), (rows * undistorted).sum()]) / undistorted.sum()
+    pinhole = (K @ point[0])[:2]
+    np.testing.assert_allclose(centroid, pinhole, atol=0.3)
+    np.testing.assert_array_equal(undistort_image(image, K, None), image)
+
+
+def _frame(**changes):
+    points, _, _ = spinning_scan(panel)
+    frame = CameraFrame(image=np.zeros((60, 80, 3), np.uint8), points=points.astype(np.float32),
+                        intrinsics=np.array([[60.0, 0, 40], [0, 60.0, 30], [0, 0, 1]]),
+                        lidar_to_camera=np.array([[0.0, -1, 0, 0], [0, 0, -1, 0], [1, 0, 0, 0], [0, 0, 0, 1]]))
+    return frame._replace(**changes)
+
+
+@pytest.mark.parametrize("field, value, message", [
+    ("intrinsics", np.full((3, 3), np.nan), "intrinsics holds NaN"),
+    ("lidar_to_camera", np.eye(3), "lidar_to_camera must be"),
+    ("points", np.zeros((5, 2)), "points must be"),
+    ("points", np.full((5, 4), np.nan), "no finite point"),
+    ("distortion", np.array([0.1, np.inf, 0, 0]), "distortion holds NaN"),
+])
+def test_bad_frames_raise_naming_the_field(field, value, message):
+    with pytest.raises(ValueError, match=message):
+        check_frame(_frame(**{field: value}), 0)
+
+
+def test_build_targets_pads_to_one_shape_and_sets_scales_from_the_data():
+    frame = _frame()
+    targets = build_targets([frame, frame], search=np.deg2rad(3.0), max_points=128)
+    assert targets.edges.points.shape == (2, 128, 3) and targets.edges.weights.shape == (2, 128)
+    assert len(targets.maps) == len(targets.sigmas) == len(targets.map_scales)
+    assert all(m.shape[:2] == (2, 4) for m in targets.maps)
+    # The panel's edges face the camera (x forward in the LiDAR frame): 16 beams x 2 columns.
+    assert int((targets.edges.weights[0] > 0).sum()) == 32
+    sigmas = default_sigmas(np.deg2rad(6.0), np.deg2rad(0.2), 2000.0)
+    np.testing.assert_allclose(np.rad2deg(sigmas), [1.0, 0.5, 0.25, 0.125])
+    assert min(default_sigmas(np.deg2rad(6.0), np.deg2rad(0.2), 100.0)) >= 2.0 / 100.0 - 1e-12

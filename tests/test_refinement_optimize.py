@@ -1,0 +1,84 @@
+"""The refinement end to end: a known perturbation of a ray-cast street is undone (one frame and
+two frames sharing one correction), the true extrinsic stays put, bad input fails clearly, and on a
+real frame (if ../shared/data/real is present) a +-5 deg start comes back within 1 deg."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from mamv2xcalib_jax.geometry.rotations import euler_xyz_to_matrix
+from mamv2xcalib_jax.refinement.optimize import RefineConfig, refine_rotation, search_grid
+from tests.fixtures_data import OPENCALIB, requires_real_data
+from tests.fixtures_refinement import rotated_start, street_frame
+
+CONFIG = RefineConfig(search_deg=4.0, max_points=2048, search_points=768)
+
+
+def angle_deg(R: np.ndarray) -> float:
+    return float(np.rad2deg(np.linalg.norm(cv2.Rodrigues(np.asarray(R, np.float64))[0])))
+
+
+def error_matrix(degrees) -> np.ndarray:
+    return np.asarray(euler_xyz_to_matrix(np.deg2rad(np.asarray(degrees, np.float32))), np.float64)
+
+
+@pytest.fixture(scope="module")
+def streets():
+    return [street_frame(0), street_frame(1)]
+
+
+def test_search_grid_is_symmetric_and_holds_zero():
+    grid = search_grid(0.1, 0.05, 0.08)
+    assert grid.shape == (5 * 5 * 3, 3)
+    assert np.any(np.all(grid == 0, axis=1))
+    np.testing.assert_allclose(np.unique(grid[:, 2]), [-0.08, 0.0, 0.08], atol=1e-7)
+
+
+def test_refinement_undoes_a_known_perturbation(streets):
+    truth = streets[0]
+    start = rotated_start(truth, error_matrix([2.0, -2.5, 1.5]))
+    result = refine_rotation([start], CONFIG)
+    R = result.lidar_to_camera[0, :3, :3]
+    assert angle_deg(R @ truth.lidar_to_camera[:3, :3].T) < 0.2
+    # The translation turns with the rotation (a rotation about the camera centre).
+    np.testing.assert_allclose(result.lidar_to_camera[0, :3, 3], result.correction @ start.lidar_to_camera[:3, 3])
+    assert result.score_after > result.score_before
+    assert result.candidates > 100 and result.iterations > 0
+
+
+def test_frames_of_one_camera_share_one_correction(streets):
+    R_error = error_matrix([-1.5, 3.0, -2.0])
+    starts = [rotated_start(frame, R_error) for frame in streets]
+    result = refine_rotation(starts, CONFIG)
+    assert result.lidar_to_camera.shape == (2, 4, 4) and result.frame_scores_after.shape == (2,)
+    assert angle_deg(result.correction @ R_error) < 0.2
+    assert np.all(result.frame_scores_after > result.frame_scores_before)
+
+
+def test_the_true_extrinsic_stays_put(streets):
+    result = refine_rotation([streets[1]], CONFIG)
+    assert angle_deg(result.correction) < 0.15
+
+
+def test_bad_input_fails_naming_the_field(streets):
+    broken = streets[0]._replace(intrinsics=np.full((3, 3), np.nan))
+    with pytest.raises(ValueError, match="frame 0: intrinsics holds NaN"):
+        refine_rotation([broken], CONFIG)
+    with pytest.raises(ValueError, match="no frames"):
+        refine_rotation([], CONFIG)
+    with pytest.raises(ValueError, match="RefineConfig"):
+        refine_rotation([streets[0]], RefineConfig(keep=0))
+
+
+@requires_real_data
+def test_a_real_frame_comes_back_from_a_5_degree_start():
+    from mamv2xcalib_jax.data.frame_folder import read_frame_folder
+    from mamv2xcalib_jax.refinement.targets import frame_from_record
+
+    record = next(r for r in read_frame_folder(OPENCALIB) if r.frame_id.startswith("manual_calib"))
+    truth = frame_from_record(record)
+    start = rotated_start(truth, error_matrix([3.0, -4.0, 2.5]))
+    result = refine_rotation([start], RefineConfig(search_deg=6.0, max_points=2048, search_points=768))
+    assert angle_deg(result.lidar_to_camera[0, :3, :3] @ record.lidar_to_camera[:3, :3].T) < 1.0
