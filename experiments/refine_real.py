@@ -21,7 +21,7 @@ import sys
 import cv2
 import numpy as np
 
-from mamv2xcalib_jax.data.frame_folder import read_frame_folder
+from mamv2xcalib_jax.readers.frame_folder import read_frame_folder
 from mamv2xcalib_jax.geometry.rotations import euler_xyz_to_matrix
 from mamv2xcalib_jax.refinement.optimize import RefineConfig, refine_rotation
 from mamv2xcalib_jax.refinement.targets import frame_from_record

@@ -47,3 +47,21 @@ def test_train_then_eval_writes_the_table_json_and_one_csv_row_per_sample(tiny_b
             np.testing.assert_allclose(values[within].mean(), subset["mean"], atol=1e-3)
     # The perturbation file fixes the test errors: an initial error the size of +-20 deg rotations.
     assert 3.0 < summaries["initial"]["total"]["mean"] < 35.0
+
+    # calibrate with the trained model: the self-test, the checks, the verdict's exit code and the
+    # corrected calibration written back in the V2X-Seq layout it was read from.
+    calibration = tmp_path / "calibration"
+    code = cli.main(["calibrate", "--models", "stage1_20deg", "--split", "test", "--self-test", "5", "--trials", "2",
+                     "--restarts", "1", "--overlays", "1", "--out", str(calibration), *common])
+    result = json.loads((calibration / "calibration.json").read_text())
+    assert set(result["conventions"]) >= {"extrinsic", "correction", "quaternion", "roll_pitch_yaw"}
+    (camera, entry), = result["cameras"].items()
+    assert code == {"ok": 0, "uncertain": 3, "failed": 4}[entry["confidence"]["verdict"]]
+    assert entry["confidence"]["frames"] == len(frames) and entry["confidence"]["checks"]["stability_deg"] >= 0
+    assert any(path.endswith(".json") for path in entry["written_files"])
+    assert any(path.endswith(".jpg") for path in entry["written_files"])
+    self_test = json.loads((calibration / "self_test.json").read_text())
+    for table in (self_test["overall"], self_test["cameras"][camera]):
+        assert table["trials"] == 2 and 0.0 <= table["within_1deg"] <= 1.0
+        assert {"mean_deg", "median_deg", "p95_deg", "repeatability"} <= set(table)
+        assert 0.0 < table["initial"]["mean_deg"] <= np.sqrt(3) * 5.0

@@ -7,11 +7,11 @@ import cv2
 import numpy as np
 import pytest
 
+from mamv2xcalib_jax.readers.images import undistort_image
 from mamv2xcalib_jax.refinement.image_features import (
     attraction_map,
     image_edges,
     orientation_channels,
-    undistort_image,
 )
 from mamv2xcalib_jax.refinement.lidar_features import DEPTH_EDGE_MIN, lidar_edges, scan_neighbours
 from mamv2xcalib_jax.refinement.targets import CameraFrame, build_targets, check_frame, default_sigmas

@@ -74,7 +74,7 @@ def test_bad_input_fails_naming_the_field(streets):
 
 @requires_real_data
 def test_a_real_frame_comes_back_from_a_5_degree_start():
-    from mamv2xcalib_jax.data.frame_folder import read_frame_folder
+    from mamv2xcalib_jax.readers.frame_folder import read_frame_folder
     from mamv2xcalib_jax.refinement.targets import frame_from_record
 
     record = next(r for r in read_frame_folder(OPENCALIB) if r.frame_id.startswith("manual_calib"))

@@ -25,12 +25,16 @@ def average_rotation(rotations: np.ndarray) -> np.ndarray:
     return np.asarray(quaternion_to_matrix(mean_quaternion(q, axis=0)), np.float64)
 
 
-def _without_perturbation(batches: Iterable[dict]) -> Iterable[dict]:
+def _with_rotation(batches: Iterable[dict], rotation: np.ndarray) -> Iterable[dict]:
+    """The batches with every sample's points rotated by ``rotation`` [3, 3] (the start of the
+    calibration: the identity for the nominal extrinsic) and the target its inverse."""
+    R = np.asarray(rotation, np.float32)
+    target = np.asarray(matrix_to_quaternion(R.T), np.float32)
     for batch in batches:
         batch = dict(batch)
         size = batch["rotation"].shape[0]
-        batch["rotation"] = np.tile(np.eye(3, dtype=np.float32), (size, 1, 1))
-        batch["target"] = np.tile(np.array([1.0, 0.0, 0.0, 0.0], np.float32), (size, 1))
+        batch["rotation"] = np.tile(R, (size, 1, 1))
+        batch["target"] = np.tile(target, (size, 1))
         yield batch
 
 
@@ -61,9 +65,11 @@ class Calibration:
 
 
 def calibrate(stages: Sequence[CascadeStage], batches: Iterable[dict], mesh: Mesh, total: int | None = None,
-              progress: bool = False) -> Calibration:
-    """Run the cascade on unperturbed batches and average the corrections."""
-    result = run_cascade(stages, _without_perturbation(batches), mesh, total=total, progress=progress)
+              progress: bool = False, rotation: np.ndarray | None = None) -> Calibration:
+    """Run the cascade on the batches, their points rotated by ``rotation`` [3, 3] (default: the
+    identity, the nominal extrinsic), and average the corrections."""
+    start = np.eye(3) if rotation is None else rotation
+    result = run_cascade(stages, _with_rotation(batches, start), mesh, total=total, progress=progress)
     mean = average_rotation(result.corrections)
     relative = np.einsum("nji,jk->nik", result.corrections.astype(np.float64), mean)
     spread = np.rad2deg(np.arccos(np.clip((np.trace(relative, axis1=1, axis2=2) - 1) / 2, -1, 1)))

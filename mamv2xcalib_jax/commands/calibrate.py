@@ -1,61 +1,167 @@
-"""`mamv2xcalib calibrate`: estimate a camera's rotation drift from recordings with a trained model."""
+"""`mamv2xcalib calibrate`: estimate each camera's rotation drift from its recordings, check the answer
+without ground truth, and write corrected extrinsics in the format they were read from.
+
+Methods: the trained cascade (``--models``), the train-free refinement (``--refine``), or the
+cascade then the refinement. ``--self-test DEG`` also perturbs the nominal extrinsic by known
+rotations and reports how well the calibration recovers it on this camera.
+"""
 
 from __future__ import annotations
 
 import argparse
-import contextlib
-import dataclasses
 import json
+import logging
+import sys
 from pathlib import Path
 
+from mamv2xcalib_jax.commands.common import add_common_arguments, config_from_args, configure_logging
+
 HELP = "estimate the rotation drift of the cameras in a data folder and write corrected extrinsics"
+log = logging.getLogger("mamv2xcalib_jax.calibrate")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from mamv2xcalib_jax.commands.common import add_common_arguments
-
     add_common_arguments(parser)
-    parser.add_argument("--models", nargs="+", required=True, metavar="RUN_SUBDIR",
-                        help="the cascade to apply, in order, e.g. stage1_20deg stage1_5deg (under --run-dir)")
+    parser.add_argument("--models", nargs="+", default=None, metavar="RUN_SUBDIR",
+                        help="the cascade to apply, in order, e.g. stage1_20deg stage1_10deg stage1_5deg (under --run-dir)")
+    parser.add_argument("--refine", action="store_true",
+                        help="refine the rotation by aligning image edges with LiDAR edges (train-free; after the "
+                             "cascade, or alone from the nominal extrinsic when no --models are given)")
+    parser.add_argument("--refine-set", nargs="*", default=[], metavar="FIELD=VALUE",
+                        help="RefineConfig overrides, e.g. search_deg=3 steps=60")
     parser.add_argument("--split", default=None, help="only this split of the data (default: all frames)")
     parser.add_argument("--checkpoint", default="best", choices=("best", "last"))
-    parser.add_argument("--out", type=Path, default=None, help="where to write the result JSON")
+    parser.add_argument("--manifest", type=Path, default=None,
+                        help="calibrate several data folders in one run: a text file, one folder per line "
+                             "(relative to the manifest; '#' starts a comment)")
+    parser.add_argument("--out", type=Path, default=None, help="output folder (default: <run-dir>/calibration)")
+    parser.add_argument("--self-test", type=float, default=None, metavar="DEG",
+                        help="also run the self-test: known random rotations, uniform +-DEG per axis")
+    parser.add_argument("--trials", type=int, default=20, help="self-test trials per camera")
+    parser.add_argument("--restarts", type=int, default=3,
+                        help="calibrations from small known perturbations of the start, for the stability check")
+    parser.add_argument("--restart-deg", type=float, default=2.0, help="size of those perturbations, per axis")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the self-test and restart rotations")
+    parser.add_argument("--overlays", type=int, default=3, help="overlay pictures per camera (0: none)")
+    parser.add_argument("--strict", action="store_true", help="a frame that cannot be read is an error, not a skip")
+
+
+def _data_folders(args: argparse.Namespace) -> list[Path]:
+    if args.manifest is None:
+        if args.data is None:
+            raise SystemExit("calibrate needs --data (the recordings of the camera) or --manifest")
+        return [args.data]
+    if not args.manifest.exists():
+        raise SystemExit(f"manifest {args.manifest} does not exist")
+    folders = []
+    for number, line in enumerate(args.manifest.read_text().splitlines(), 1):
+        line = line.split("#", 1)[0].strip()
+        if not line:
+            continue
+        folder = Path(line) if Path(line).is_absolute() else args.manifest.parent / line
+        if not folder.exists():
+            raise SystemExit(f"{args.manifest}:{number}: data folder {folder} does not exist")
+        folders.append(folder)
+    if not folders:
+        raise SystemExit(f"manifest {args.manifest} names no data folder")
+    return folders
 
 
 def run(args: argparse.Namespace) -> int:
-    from mamv2xcalib_jax.readers import load_frames
-    from mamv2xcalib_jax.pipeline.loader import BatchLoader
+    import numpy as np
+    from tqdm import tqdm
+
+    from mamv2xcalib_jax.calibration.camera import Method, calibrate_camera, load_camera
+    from mamv2xcalib_jax.calibration.confidence import EXIT_CODES, verdict, worst_verdict
+    from mamv2xcalib_jax.calibration.report import camera_confidence, format_summary, write_camera
+    from mamv2xcalib_jax.calibration.writers import write_result_file
+    from mamv2xcalib_jax.calibration.self_test import (draw_start_rotations, overall_summary, rotation_angle_deg,
+                                                       run_self_test)
+    from mamv2xcalib_jax.config import override
     from mamv2xcalib_jax.devices import data_mesh, initialize_distributed
-    from mamv2xcalib_jax.calibration.network_estimate import calibrate
     from mamv2xcalib_jax.inference import restore_stage
-    from mamv2xcalib_jax.commands.common import config_from_args, configure_logging
+    from mamv2xcalib_jax.readers import load_frames
+    from mamv2xcalib_jax.refinement import RefineConfig
 
     configure_logging()
     initialize_distributed()
-    if args.data is None:
-        raise SystemExit("calibrate needs --data: the recordings of the camera to calibrate")
+    folders = _data_folders(args)
+    config = config_from_args(args, stage=1)
     mesh = data_mesh()
-    stages = [restore_stage(args.run_dir / name, config_from_args(args, stage=1), args.checkpoint)
-              for name in args.models]
-    config = stages[0].config
-    frames = load_frames(args.data, args.split)
-    cameras = sorted({record.camera_name for record in frames})
-    report = {}
-    for camera in cameras:
-        records = [record for record in frames if record.camera_name == camera]
-        # Calibration uses every frame it is given: no distance bound, no stored perturbations.
-        data = dataclasses.replace(config.data, eval_max_distance=None)
-        loader = BatchLoader(records, data, "test", 0, config.train.max_deg, pad_to_multiple=mesh.devices.size)
-        with contextlib.closing(loader):
-            result = calibrate(stages, loader, mesh, total=len(loader), progress=not args.no_progress)
-        summary = result.summary()
-        summary["corrected_lidar_to_camera_of_first_frame"] = result.correct(records[0].lidar_to_camera).tolist()
-        report[camera] = summary
-        print(f"{camera}: estimated drift {summary['correction_deg']:.3f} deg (roll {summary['roll_deg']:.3f}, "
-              f"pitch {summary['pitch_deg']:.3f}, yaw {summary['yaw_deg']:.3f}) from {summary['samples']} samples; "
-              f"per-sample spread median {summary['spread_deg_median']:.3f} deg")
-    out = args.out or args.run_dir / "calibration.json"
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(report, indent=2))
-    print(f"wrote {out}")
-    return 0
+    stages = tuple(restore_stage(args.run_dir / name, config, args.checkpoint) for name in args.models or ())
+    if stages:
+        config = stages[0].config
+    refine = override(RefineConfig(), args.refine_set) if args.refine or args.refine_set else None
+    try:
+        method = Method(stages, refine)
+    except ValueError as error:
+        raise SystemExit(str(error)) from None
+    out_dir = args.out or args.run_dir / "calibration"
+    out_dir.mkdir(parents=True, exist_ok=True)
+    progress = not args.no_progress
+    reports, written, self_tests = {}, {}, {}
+    for folder in folders:
+        frames = load_frames(folder, args.split)
+        for camera in sorted({record.camera_name for record in frames}):
+            name = camera if len(folders) == 1 else f"{folder.name}/{camera}"
+            records = [record for record in frames if record.camera_name == camera]
+            try:
+                data = load_camera(name, records, config, method, mesh, strict=args.strict)
+            except Exception as error:  # noqa: BLE001 - a camera with no usable frame is reported, not fatal
+                if args.strict:
+                    raise
+                reports[name] = {"verdict": "failed", "reasons": [str(error)], "frames": 0}
+                print(f"{name}: failed: {error}", file=sys.stderr)
+                continue
+            bar = tqdm(total=1 + args.restarts + (2 if len(records) > 1 else 0) + (args.trials if args.self_test else 0),
+                       desc=name, unit="calibration", disable=not progress, dynamic_ncols=True)
+            result = calibrate_camera(data, method, mesh)
+            bar.update()
+            answer = result.correction
+            restarts = []
+            for start in draw_start_rotations(args.restart_deg, args.restarts, args.seed + 1) if args.restarts else []:
+                restarts.append(calibrate_camera(data, method, mesh, start).correction @ start)
+                bar.update()
+            halves = None
+            if len(data.records) > 1:
+                halves = []
+                for half in (data.records[0::2], data.records[1::2]):
+                    part = load_camera(name, half, config, method, mesh, strict=args.strict)
+                    halves.append(calibrate_camera(part, method, mesh).correction)
+                    bar.update()
+            checks = {
+                "frames": len(data.records),
+                "stability_deg": max((float(rotation_angle_deg(answer.T @ r)) for r in restarts), default=None),
+                "halves_deg": float(rotation_angle_deg(halves[0].T @ halves[1])) if halves else None,
+                "network_spread_deg": (float(np.median(result.network.spread_deg))
+                                       if result.network is not None else None),
+                "score_before": result.refinement.score_before if result.refinement is not None else None,
+                "score_after": result.refinement.score_after if result.refinement is not None else None,
+            }
+            state, reasons = verdict(checks)
+            if args.self_test:
+                test = run_self_test(
+                    lambda start: (lambda r: (r.correction, r.seconds))(calibrate_camera(data, method, mesh, start)),
+                    args.self_test, args.trials, args.seed, reference=(answer, result.seconds), on_trial=bar.update)
+                self_tests[name] = test
+            bar.close()
+            reports[name] = camera_confidence(data, result, checks, state, reasons, method)
+            written[name] = write_camera(out_dir, name, data, result, reports[name], args.overlays)
+            print(f"{name}: {state}: drift {float(rotation_angle_deg(result.correction)):.3f} deg "
+                  f"from {len(data.records)} frame(s), {len(data.skipped)} skipped"
+                  + (f" ({'; '.join(reasons)})" if reasons else ""))
+    overall = worst_verdict([report["verdict"] for report in reports.values()])
+    summary_path = write_result_file(out_dir / "calibration.json", written)
+    failed = {name: report for name, report in reports.items() if name not in written}
+    if failed:
+        (out_dir / "failed_cameras.json").write_text(json.dumps(failed, indent=2))
+    if self_tests:
+        per_camera = {name: test.summary() for name, test in self_tests.items()}
+        overall_test = overall_summary(list(self_tests.values()))
+        (out_dir / "self_test.json").write_text(json.dumps(
+            {"max_deg": args.self_test, "trials": args.trials, "seed": args.seed, "method": method.name,
+             "cameras": per_camera, "overall": overall_test}, indent=2))
+        print(format_summary(per_camera, overall_test, args.self_test, method.name))
+        print(f"wrote {out_dir / 'self_test.json'}")
+    print(f"wrote {summary_path}; verdict {overall}")
+    return EXIT_CODES[overall]

@@ -33,18 +33,6 @@ class AttractionMap(NamedTuple):
 _PIXELS_PER_SIGMA = 2.5
 
 
-def undistort_image(image: np.ndarray, K: np.ndarray, distortion: np.ndarray | None) -> np.ndarray:
-    """The image as a pinhole camera with the same K would see it (OpenCV distortion model).
-
-    Args: image: [H, W] or [H, W, C]; K: [3, 3]; distortion: [k] OpenCV coefficients (k1 k2 p1 p2
-      [k3 ...]) or None. Returns: the same shape and dtype (a copy when there is no distortion).
-    """
-    if distortion is None or not np.any(np.asarray(distortion) != 0):
-        return np.array(image, copy=True)
-    K = np.asarray(K, np.float64)
-    return cv2.undistort(image, K, np.asarray(distortion, np.float64).reshape(-1), None, K)
-
-
 class ImageEdges(NamedTuple):
     """Soft image edges.
 

@@ -13,7 +13,8 @@ from typing import NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
-from mamv2xcalib_jax.refinement.image_features import attraction_map, image_edges, orientation_channels, undistort_image
+from mamv2xcalib_jax.readers.images import undistort_image
+from mamv2xcalib_jax.refinement.image_features import attraction_map, image_edges, orientation_channels
 from mamv2xcalib_jax.refinement.lidar_features import LidarEdges, lidar_edges
 from mamv2xcalib_jax.refinement.objective import EdgePoints
 
@@ -56,8 +57,8 @@ class CameraTargets(NamedTuple):
 
 def frame_from_record(record) -> CameraFrame:
     """A CameraFrame from a reader's FrameRecord (its image and cloud read from disk)."""
-    from mamv2xcalib_jax.data.images import read_image
-    from mamv2xcalib_jax.data.pointcloud import read_point_cloud
+    from mamv2xcalib_jax.readers.images import read_image
+    from mamv2xcalib_jax.readers.pointcloud import read_point_cloud
 
     return CameraFrame(image=read_image(record.image_path, record.frame_id),
                        points=read_point_cloud(record.pointcloud_path, record.frame_id),
