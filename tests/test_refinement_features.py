@@ -109,10 +109,13 @@ def test_intensity_edges_at_the_border_of_a_painted_stripe():
     points, _, _ = spinning_scan(lambda az, el: np.full(az.shape, 20.0), intensity_fn=stripe)
     edges = lidar_edges(points)
     direction = np.rad2deg(np.arctan2(edges.points[:, 1], edges.points[:, 0]))
-    assert not np.any(edges.is_depth) and len(edges.points) == 4 * 16
-    # The two columns on each side of both borders, contrast (180 - 20) / (180 + 20) = 0.8.
-    np.testing.assert_allclose(np.sort(np.unique(np.round(direction, 2))), [39.75, 40.0, 40.75, 41.0], atol=1e-3)
+    assert not np.any(edges.is_depth) and len(edges.points) == 2 * 16
+    # Half way between the returns on either side of both borders, contrast (180 - 20) / (180 + 20).
+    np.testing.assert_allclose(np.sort(np.unique(np.round(direction, 3))), [39.875, 40.875], atol=1e-3)
     np.testing.assert_allclose(edges.weights, 0.8, atol=1e-5)
+    # The span joins the two returns: the chord of one azimuth step at 20 m on the beam's cone.
+    elevation = np.arcsin(edges.points[:, 2] / np.linalg.norm(edges.points, axis=1))
+    np.testing.assert_allclose(np.linalg.norm(edges.spans, axis=1), 40.0 * np.sin(STEP / 2) * np.cos(elevation), rtol=1e-4)
 
 
 def test_lidar_edges_reject_bad_shapes_and_skip_non_finite_rows():
@@ -230,3 +233,20 @@ def test_build_targets_pads_to_one_shape_and_sets_scales_from_the_data():
     sigmas = default_sigmas(np.deg2rad(6.0), np.deg2rad(0.2), 2000.0)
     np.testing.assert_allclose(np.rad2deg(sigmas), [1.0, 0.5, 0.25, 0.125])
     assert min(default_sigmas(np.deg2rad(6.0), np.deg2rad(0.2), 100.0)) >= 2.0 / 100.0 - 1e-12
+
+
+def test_depth_edges_fade_with_parallax_intensity_edges_do_not():
+    stripe = lambda az, el: np.where((az >= np.deg2rad(15) - 1e-9) & (az < np.deg2rad(16) - 1e-9), 180.0, 20.0)
+    points, _, _ = spinning_scan(lambda az, el: np.where(np.abs(az - np.deg2rad(-15)) < np.deg2rad(2), 10.0, 20.0),
+                                 intensity_fn=stripe)
+    edges = lidar_edges(points)
+    # A near panel (two contour columns) and a stripe (two borders), on 16 beams each.
+    assert edges.is_depth.sum() == 32 and (~edges.is_depth).sum() == 32
+    near = _frame(points=points.astype(np.float32))
+    # The same camera 6 m to the LiDAR's right: its rays to the edges differ from the LiDAR's by 15-35 deg.
+    T = near.lidar_to_camera.copy()
+    T[:3, 3] = T[:3, :3] @ np.array([0.0, 6.0, 0.0])
+    far = near._replace(lidar_to_camera=T)
+    used = [int((np.asarray(build_targets([frame], search=np.deg2rad(30.0), max_points=512).edges.weights) > 0).sum())
+            for frame in (near, far)]
+    assert used == [64, 32]

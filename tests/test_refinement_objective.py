@@ -65,8 +65,11 @@ def _random_edges(rng, n=64, frames=1):
     normals = rng.normal(size=(frames, n, 3))
     normals -= np.sum(normals * points, -1, keepdims=True) * points / np.sum(points * points, -1, keepdims=True)
     normals /= np.linalg.norm(normals, axis=-1, keepdims=True)
+    # Gaps of a few pixels, perpendicular to the ray like the normals.
+    spans = 0.02 * np.linalg.norm(points, axis=-1, keepdims=True) * normals * rng.uniform(0, 1, (frames, n, 1))
     weights = rng.uniform(0.1, 1.0, (frames, n))
-    return EdgePoints(jnp.asarray(points), jnp.asarray(normals), jnp.asarray(weights), jnp.asarray(np.stack([K] * frames)))
+    return EdgePoints(jnp.asarray(points), jnp.asarray(normals), jnp.asarray(spans), jnp.asarray(weights),
+                      jnp.asarray(np.stack([K] * frames)))
 
 
 def test_gradient_matches_float64_finite_differences():
@@ -102,7 +105,7 @@ def test_points_behind_the_camera_are_ignored_with_finite_gradients():
     # Mirrored through the camera centre a point projects to the same pixel (u = fx x / z): it must
     # still count 0, as must one on the camera plane.
     behind = EdgePoints(jnp.concatenate([edges.points, -edges.points, edges.points.at[:, :, 2].set(0.0)], 1),
-                        jnp.concatenate([edges.normals] * 3, 1),
+                        jnp.concatenate([edges.normals] * 3, 1), jnp.concatenate([edges.spans] * 3, 1),
                         jnp.concatenate([edges.weights, edges.weights, edges.weights], 1), edges.intrinsics)
     identity = jnp.eye(3)
     front_only = float(camera_score(identity, edges, maps)[0])
@@ -110,6 +113,18 @@ def test_points_behind_the_camera_are_ignored_with_finite_gradients():
     np.testing.assert_allclose(with_behind, front_only / 3, rtol=1e-5)
     grad = jax.grad(lambda w: camera_loss(axis_angle_to_matrix(w), behind, maps))(jnp.zeros(3))
     assert np.all(np.isfinite(np.asarray(grad)))
+
+
+def test_an_edge_anywhere_in_a_points_span_counts_in_full():
+    values = np.zeros((1, 240, 320), np.float32)
+    values[0, :, 170] = 1.0  # an edge at column 170 (u = 170.5)
+    point = np.array([[0.0, 0.0, 10.0]])  # projects to u = 160
+    K32 = jnp.asarray(K, jnp.float32)
+    score = lambda span: float(frame_score(jnp.asarray(point, jnp.float32), jnp.array([[1.0, 0, 0]]),
+                                           jnp.asarray(span, jnp.float32), jnp.ones(1), K32, jnp.asarray(values)))
+    # Column 170.5 is 10.5 px (0.35 m at 10 m) right of the point: reached by the end of a 0.7 m span.
+    np.testing.assert_allclose(score([[0.7, 0.0, 0.0]]), 1.0, atol=1e-4)
+    assert score([[0.0, 0.0, 0.0]]) == 0.0 and score([[0.3, 0.0, 0.0]]) == 0.0
 
 
 def test_contour_channel_follows_the_projected_normal():
@@ -145,7 +160,7 @@ def test_score_is_highest_at_the_true_rotation():
     channels = orientation_channels(image_edges(image, 1.0), 4)
     attraction = attraction_map(channels, 3.0)
     edges = EdgePoints(jnp.asarray(points[None], jnp.float32), jnp.asarray(normals[None], jnp.float32),
-                       jnp.ones((1, len(points))), jnp.asarray(K[None], jnp.float32))
+                       jnp.zeros((1, len(points), 3)), jnp.ones((1, len(points))), jnp.asarray(K[None], jnp.float32))
     maps = jnp.asarray(attraction.values[None])
     deg = np.deg2rad([0.25, 0.5, 1.0, 2.0])
     offsets = np.array([[s * d if k == axis else 0.0 for k in range(3)] for axis in range(3) for d in deg for s in (-1, 1)])

@@ -26,7 +26,7 @@ sensor's intensity unit; the edge point is their midpoint, the gap between them 
 
 Each edge point also carries the direction, across the scan, in which its disparity (or
 intensity) changes: projected into an image, it is the normal of the contour, to be matched with
-the direction of the image gradient.
+the direction of the image gradient; and its span, the stretch on which the contour may lie.
 
 All tests are relative (range ratios, contrast, angles measured on the scan itself), so the same
 code serves 16- to 128-beam, vehicle or roadside LiDARs. The cloud must be in the LiDAR's own frame

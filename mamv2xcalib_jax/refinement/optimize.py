@@ -71,6 +71,9 @@ class RefinementResult(NamedTuple):
       correction: [3, 3] float64 R_c (refined extrinsic: R_c R, R_c t).
       lidar_to_camera: [F, 4, 4] float64, each frame's refined extrinsic.
       score_before, score_after: the finest-scale score at the initial and the refined extrinsic.
+      runner_up_score: the finest-scale score of the best refined candidate more than two coarse
+        grid steps from the winner (nan if none): close to score_after means the images allow
+        two different answers, and the refinement should not be trusted.
       frame_scores_before, frame_scores_after: [F] the same per frame.
       iterations: gradient steps taken along the winning path.
       candidates: corrections scored in the search.
@@ -81,6 +84,7 @@ class RefinementResult(NamedTuple):
     lidar_to_camera: np.ndarray
     score_before: float
     score_after: float
+    runner_up_score: float
     frame_scores_before: np.ndarray
     frame_scores_after: np.ndarray
     iterations: int
@@ -136,14 +140,24 @@ def ascend(rotvecs: jax.Array, edges: EdgePoints, maps: jax.Array, map_scale: fl
     return jax.vmap(run)(rotvecs)
 
 
+class SearchOutcome(NamedTuple):
+    """What ``refine_targets`` found: rotvec [3] float64, the best correction's rotation vector;
+    score and runner_up (see RefinementResult); iterations; candidates."""
+
+    rotvec: np.ndarray
+    score: float
+    runner_up: float
+    iterations: int
+    candidates: int
+
+
 def refine_targets(targets: CameraTargets, config: RefineConfig = RefineConfig(),
-                   focal: float | None = None) -> tuple[np.ndarray, dict]:
+                   focal: float | None = None) -> SearchOutcome:
     """Search and refine on prepared targets (see the module docstring).
 
     Args: targets: from ``build_targets`` with search = config.search_deg (in radians); focal:
       pixels, for the roll step of the search (default: the first frame's fx).
-    Returns: (rotation vector [3] float64 of the best correction, details dict with 'iterations',
-      'candidates').
+    Returns: SearchOutcome.
     """
     edges = targets.edges
     K = np.asarray(edges.intrinsics[0], np.float64)
@@ -169,9 +183,12 @@ def refine_targets(targets: CameraTargets, config: RefineConfig = RefineConfig()
         rotvecs = ascend(rotvecs, edges, targets.maps[s], targets.map_scales[s],
                          float(config.learning_rate * sigma), config.steps)
     final = np.asarray(score_candidates(rotvecs, edges, targets.maps[-1], targets.map_scales[-1], config.batch))
+    rotvecs = np.asarray(rotvecs, np.float64)
     best = int(np.argmax(final))
-    return np.asarray(rotvecs[best], np.float64), {"iterations": config.steps * len(targets.sigmas),
-                                                     "candidates": int(len(grid))}
+    distinct = np.linalg.norm(rotvecs - rotvecs[best], axis=1) > 2.0 * step
+    runner_up = float(final[distinct].max()) if np.any(distinct) else float("nan")
+    return SearchOutcome(rotvec=rotvecs[best], score=float(final[best]), runner_up=runner_up,
+                         iterations=config.steps * len(targets.sigmas), candidates=int(len(grid)))
 
 
 def _check_config(config: RefineConfig) -> None:
@@ -197,8 +214,8 @@ def refine_rotation(frames: Sequence[CameraFrame], config: RefineConfig = Refine
     sigmas = None if config.sigmas_deg is None else tuple(float(np.deg2rad(s)) for s in config.sigmas_deg)
     targets = build_targets(frames, float(np.deg2rad(config.search_deg)), sigmas, config.max_points,
                             config.orientation_bins, config.use_intensity, config.seed)
-    rotvec, details = refine_targets(targets, config)
-    correction = np.asarray(axis_angle_to_matrix(jnp.asarray(rotvec, jnp.float32)), np.float64)
+    outcome = refine_targets(targets, config)
+    correction = np.asarray(axis_angle_to_matrix(jnp.asarray(outcome.rotvec, jnp.float32)), np.float64)
     identity = jnp.eye(3, dtype=jnp.float32)
     before, frames_before = camera_score(identity, targets.edges, targets.maps[-1], targets.map_scales[-1])
     after, frames_after = camera_score(jnp.asarray(correction, jnp.float32), targets.edges, targets.maps[-1],
@@ -210,7 +227,8 @@ def refine_rotation(frames: Sequence[CameraFrame], config: RefineConfig = Refine
         T[:3, 3] = correction @ T[:3, 3]
         refined.append(T)
     return RefinementResult(correction=correction, lidar_to_camera=np.stack(refined), score_before=float(before),
-                            score_after=float(after), frame_scores_before=np.asarray(frames_before, np.float64),
-                            frame_scores_after=np.asarray(frames_after, np.float64), iterations=details["iterations"],
-                            candidates=details["candidates"], seconds=time.perf_counter() - start)
+                            score_after=float(after), runner_up_score=outcome.runner_up,
+                            frame_scores_before=np.asarray(frames_before, np.float64),
+                            frame_scores_after=np.asarray(frames_after, np.float64), iterations=outcome.iterations,
+                            candidates=outcome.candidates, seconds=time.perf_counter() - start)
 

@@ -6,7 +6,6 @@ NumPy / OpenCV preprocessing, done once per calibration; the results are float32
 
 from __future__ import annotations
 
-import pathlib
 from collections.abc import Sequence
 from typing import NamedTuple
 
@@ -17,6 +16,10 @@ from mamv2xcalib_jax.readers.images import undistort_image
 from mamv2xcalib_jax.refinement.image_features import attraction_map, image_edges, orientation_channels
 from mamv2xcalib_jax.refinement.lidar_features import LidarEdges, lidar_edges
 from mamv2xcalib_jax.refinement.objective import EdgePoints
+
+
+# Beyond this angle between the LiDAR's and the camera's lines of sight, depth edges are not used.
+_PARALLAX_LIMIT = np.deg2rad(10.0)
 
 
 class CameraFrame(NamedTuple):
@@ -101,25 +104,47 @@ def _in_search_cone(points_cam: np.ndarray, K: np.ndarray, height: int, width: i
             & (vertical > top - margin) & (vertical < bottom + margin))
 
 
-def frame_edge_points(frame: CameraFrame, edges: LidarEdges, margin: float, max_points: int,
-                      rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def frame_edge_points(frame: CameraFrame, edges: LidarEdges, margin: float, resolution: float, max_points: int,
+                      rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """A frame's LiDAR edges in its initial camera frame: those a correction within ``margin``
     radians can bring into view, at most ``max_points`` (drawn with probability by weight), in
-    random order. Returns: (points [M, 3], normals [M, 3], spans [M, 3], weights [M]).
+    random order.
+
+    Two weights follow the camera's viewpoint relative to the LiDAR (the camera centre is fixed by
+    the extrinsic whatever its rotation error):
+    - a contour known only to lie somewhere on a span the camera sees wider than ``resolution``
+      radians tells less about the rotation: its weight is scaled by resolution / (seen span). From
+      the LiDAR's own viewpoint a span is one scan step, but a camera elsewhere (a roadside camera
+      above a vehicle's LiDAR) may see the gap between two beams on the ground metres long;
+    - an occluding contour is a property of the viewpoint: seen from directions more than
+      ``_PARALLAX_LIMIT`` apart, the silhouette of an object runs along other lines on it. A depth
+      edge's weight fades linearly to 0 as the angle between the LiDAR's and the camera's rays to
+      it grows to that limit (intensity edges are painted on the surface and keep theirs).
+    Returns: (points [M, 3], normals [M, 3], spans [M, 3], weights [M]).
     """
     T = np.asarray(frame.lidar_to_camera, np.float64)
     points = edges.points.astype(np.float64) @ T[:3, :3].T + T[:3, 3]
     normals = edges.normals.astype(np.float64) @ T[:3, :3].T
     spans = edges.spans.astype(np.float64) @ T[:3, :3].T
+    a, b = points - 0.5 * spans, points + 0.5 * spans
+    cosine = np.sum(a * b, axis=1) / np.maximum(np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1), 1e-12)
+    seen = np.arccos(np.clip(cosine, -1.0, 1.0))
+    weights = edges.weights.astype(np.float64) * np.minimum(1.0, resolution / np.maximum(seen, 1e-12))
+    # The LiDAR's origin is at t in the camera frame.
+    from_lidar = points - T[:3, 3]
+    cosine = np.sum(from_lidar * points, axis=1) / np.maximum(
+        np.linalg.norm(from_lidar, axis=1) * np.linalg.norm(points, axis=1), 1e-12)
+    parallax = np.arccos(np.clip(cosine, -1.0, 1.0))
+    weights = np.where(edges.is_depth, weights * np.clip(1.0 - parallax / _PARALLAX_LIMIT, 0.0, 1.0), weights)
     height, width = np.asarray(frame.image).shape[:2]
     keep = np.flatnonzero(_in_search_cone(points, np.asarray(frame.intrinsics, np.float64), height, width, margin))
     if len(keep) > max_points:
-        p = edges.weights[keep].astype(np.float64)
+        p = weights[keep]
         keep = rng.choice(keep, size=max_points, replace=False, p=p / p.sum())
     else:
         keep = rng.permutation(keep)
     # In random order, so that any leading slice is a fair subsample.
-    return points[keep], normals[keep], spans[keep], edges.weights[keep]
+    return points[keep], normals[keep], spans[keep], weights[keep]
 
 
 def default_sigmas(search: float, angular_step: float, focal: float) -> tuple[float, ...]:
@@ -177,7 +202,8 @@ def build_targets(frames: Sequence[CameraFrame], search: float, sigmas: Sequence
     # reaches a few coarse decay lengths further.
     margin = float(np.sqrt(3.0) * search + 2.0 * sigmas[0])
     rng = np.random.default_rng(seed)
-    per_frame = [frame_edge_points(frame, e, margin, max_points, rng) for frame, e in zip(frames, edges)]
+    # Contours placed to within two of the finest decay lengths count in full.
+    per_frame = [frame_edge_points(frame, e, margin, 2.0 * sigmas[-1], max_points, rng) for frame, e in zip(frames, edges)]
     count = max_points
     points = np.zeros((len(frames), count, 3), np.float32)
     normals = np.zeros((len(frames), count, 3), np.float32)
