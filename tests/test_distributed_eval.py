@@ -46,7 +46,7 @@ class StandIn(nn.Module):
     # A network that compiles in a second: a rotation from the image and depth statistics, so
     # that every sample gets its own estimate and each cascade stage depends on the one before.
     @nn.compact
-    def __call__(self, image, depth, train=False):
+    def __call__(self, image, depth, train=False, intrinsics=None):
         stats = jnp.concatenate([image.mean((1, 2)), depth.mean((1, 2)), depth.max((1, 2))], -1)
         dense = nn.Dense(4, kernel_init=nn.initializers.normal(2.0),
                          bias_init=lambda *_: jnp.array([4.0, 0.0, 0.0, 0.0]))
