@@ -133,8 +133,9 @@ def run(args: argparse.Namespace) -> int:
                 "frames": len(data.records),
                 "stability_deg": max((float(rotation_angle_deg(answer.T @ r)) for r in restarts), default=None),
                 "halves_deg": float(rotation_angle_deg(halves[0].T @ halves[1])) if halves else None,
+                # One frame's estimate is its own mean: a spread needs two.
                 "network_spread_deg": (float(np.median(result.network.spread_deg))
-                                       if result.network is not None else None),
+                                       if result.network is not None and len(result.network.spread_deg) > 1 else None),
                 "score_before": result.refinement.score_before if result.refinement is not None else None,
                 "score_after": result.refinement.score_after if result.refinement is not None else None,
             }
