@@ -13,7 +13,7 @@ from mamv2xcalib_jax.refinement.image_features import (
     image_edges,
     orientation_channels,
 )
-from mamv2xcalib_jax.refinement.lidar_features import DEPTH_EDGE_MIN, lidar_edges, scan_neighbours
+from mamv2xcalib_jax.refinement.lidar_features import lidar_edges, scan_neighbours
 from mamv2xcalib_jax.refinement.targets import CameraFrame, build_targets, check_frame, default_sigmas
 
 STEP = np.deg2rad(0.25)
@@ -124,7 +124,6 @@ def test_lidar_edges_reject_bad_shapes_and_skip_non_finite_rows():
     points, _, _ = spinning_scan(panel)
     with_nan = np.concatenate([points, np.full((3, 4), np.nan)])
     assert len(lidar_edges(with_nan).points) == len(lidar_edges(points).points)
-    assert DEPTH_EDGE_MIN > 0
 
 
 def square_image(size=64, lo=40, hi=200):

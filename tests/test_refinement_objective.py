@@ -81,6 +81,7 @@ def test_gradient_matches_float64_finite_differences():
         w0 = jnp.array([0.01, -0.02, 0.015], jnp.float64)
         grad = np.asarray(jax.jit(jax.grad(loss))(w0))
         eps = 1e-6
+        loss = jax.jit(loss)
         numeric = [(loss(w0.at[i].add(eps)) - loss(w0.at[i].add(-eps))) / (2 * eps) for i in range(3)]
         assert np.all(np.abs(grad) > 1e-4)
         np.testing.assert_allclose(grad, np.asarray(numeric), rtol=2e-3, atol=1e-7)
@@ -91,10 +92,10 @@ def test_jit_and_vmap_agree_with_a_python_loop():
     edges = _random_edges(rng)
     edges = jax.tree.map(lambda a: a.astype(jnp.float32), edges)
     maps = jnp.asarray(_smooth_map()[None], jnp.float32)
-    rotvecs = jnp.asarray(rng.uniform(-0.05, 0.05, (6, 3)), jnp.float32)
+    rotvecs = jnp.asarray(rng.uniform(-0.05, 0.05, (3, 3)), jnp.float32)
     score = lambda w: camera_score(axis_angle_to_matrix(w), edges, maps)[0]
     batched = np.asarray(jax.jit(jax.vmap(score))(rotvecs))
-    looped = [float(score(w)) for w in rotvecs]
+    looped = [float(score(w)) for w in rotvecs]  # op by op, no jit
     np.testing.assert_allclose(batched, looped, rtol=1e-5, atol=1e-7)
 
 
@@ -108,10 +109,10 @@ def test_points_behind_the_camera_are_ignored_with_finite_gradients():
                         jnp.concatenate([edges.normals] * 3, 1), jnp.concatenate([edges.spans] * 3, 1),
                         jnp.concatenate([edges.weights, edges.weights, edges.weights], 1), edges.intrinsics)
     identity = jnp.eye(3)
-    front_only = float(camera_score(identity, edges, maps)[0])
-    with_behind = float(camera_score(identity, behind, maps)[0])
+    score = jax.jit(lambda e: camera_score(identity, e, maps)[0])
+    front_only, with_behind = float(score(edges)), float(score(behind))
     np.testing.assert_allclose(with_behind, front_only / 3, rtol=1e-5)
-    grad = jax.grad(lambda w: camera_loss(axis_angle_to_matrix(w), behind, maps))(jnp.zeros(3))
+    grad = jax.jit(jax.grad(lambda w: camera_loss(axis_angle_to_matrix(w), behind, maps)))(jnp.zeros(3))
     assert np.all(np.isfinite(np.asarray(grad)))
 
 

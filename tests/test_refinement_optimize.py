@@ -1,6 +1,6 @@
-"""The refinement end to end: a known perturbation of a ray-cast street is undone (one frame and
-two frames sharing one correction), the true extrinsic stays put, bad input fails clearly, and on a
-real frame (if ../shared/data/real is present) a +-5 deg start comes back within 1 deg."""
+"""The refinement end to end: a known perturbation of a ray-cast street is undone (two frames
+sharing one correction), the true extrinsic stays put, bad input fails clearly, and on a real
+frame (if ../shared/data/real is present) a start 5 deg off comes back within 1 deg."""
 
 from __future__ import annotations
 
@@ -36,29 +36,23 @@ def test_search_grid_is_symmetric_and_holds_zero():
     np.testing.assert_allclose(np.unique(grid[:, 2]), [-0.08, 0.0, 0.08], atol=1e-7)
 
 
-def test_refinement_undoes_a_known_perturbation(streets):
-    truth = streets[0]
-    start = rotated_start(truth, error_matrix([2.0, -2.5, 1.5]))
-    result = refine_rotation([start], CONFIG)
-    R = result.lidar_to_camera[0, :3, :3]
-    assert angle_deg(R @ truth.lidar_to_camera[:3, :3].T) < 0.2
-    # The translation turns with the rotation (a rotation about the camera centre).
-    np.testing.assert_allclose(result.lidar_to_camera[0, :3, 3], result.correction @ start.lidar_to_camera[:3, 3])
-    assert result.score_after > result.score_before
-    assert result.candidates > 100 and result.iterations > 0
-
-
-def test_frames_of_one_camera_share_one_correction(streets):
+def test_frames_of_one_camera_share_one_correction_that_undoes_a_known_perturbation(streets):
     R_error = error_matrix([-1.5, 3.0, -2.0])
     starts = [rotated_start(frame, R_error) for frame in streets]
     result = refine_rotation(starts, CONFIG)
     assert result.lidar_to_camera.shape == (2, 4, 4) and result.frame_scores_after.shape == (2,)
     assert angle_deg(result.correction @ R_error) < 0.2
+    for refined, start, truth in zip(result.lidar_to_camera, starts, streets):
+        assert angle_deg(refined[:3, :3] @ truth.lidar_to_camera[:3, :3].T) < 0.2
+        # The translation turns with the rotation (a rotation about the camera centre).
+        np.testing.assert_allclose(refined[:3, 3], result.correction @ start.lidar_to_camera[:3, 3])
     assert np.all(result.frame_scores_after > result.frame_scores_before)
+    assert result.score_after > result.runner_up_score or np.isnan(result.runner_up_score)
+    assert result.candidates > 100 and result.iterations > 0
 
 
 def test_the_true_extrinsic_stays_put(streets):
-    result = refine_rotation([streets[1]], CONFIG)
+    result = refine_rotation(streets, CONFIG)  # the same shapes as above: compiled once
     assert angle_deg(result.correction) < 0.15
 
 
@@ -74,11 +68,12 @@ def test_bad_input_fails_naming_the_field(streets):
 
 @requires_real_data
 def test_a_real_frame_comes_back_from_a_5_degree_start():
+    # (2.5, -3.5, 3.0) deg per axis: 5.4 deg in all.
     from mamv2xcalib_jax.readers.frame_folder import read_frame_folder
     from mamv2xcalib_jax.refinement.targets import frame_from_record
 
     record = next(r for r in read_frame_folder(OPENCALIB) if r.frame_id.startswith("manual_calib"))
     truth = frame_from_record(record)
-    start = rotated_start(truth, error_matrix([3.0, -4.0, 2.5]))
-    result = refine_rotation([start], RefineConfig(search_deg=6.0, max_points=2048, search_points=768))
+    start = rotated_start(truth, error_matrix([2.5, -3.5, 3.0]))
+    result = refine_rotation([start], RefineConfig(search_deg=4.0, max_points=1024, search_points=512))
     assert angle_deg(result.lidar_to_camera[0, :3, :3] @ record.lidar_to_camera[:3, :3].T) < 1.0

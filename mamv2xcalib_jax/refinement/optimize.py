@@ -5,7 +5,8 @@
    yaw step moves the centre) is scored at the coarsest scale with ``jax.lax.map`` over batches
    of candidates; the best few distinct ones are kept.
 2. Refinement: from each kept candidate, Adam (optax) ascends the score on each scale in turn,
-   coarse to fine, the step size tied to the scale.
+   coarse to fine, the step size tied to the scale, the correction kept within the search box
+   (one coarse step beyond it).
 3. The candidate with the best score on the finest scale wins.
 
 The correction R_c is left-multiplied onto the extrinsic, a rotation about the camera centre as in
@@ -27,7 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from mamv2xcalib_jax.geometry.rotations import axis_angle_to_matrix, matrix_to_axis_angle
+from mamv2xcalib_jax.geometry.rotations import axis_angle_to_matrix
 from mamv2xcalib_jax.refinement.objective import EdgePoints, camera_loss, camera_score
 from mamv2xcalib_jax.refinement.targets import CameraFrame, CameraTargets, build_targets
 
@@ -37,7 +38,8 @@ class RefineConfig:
     """Settings of ``refine_rotation``; angles in degrees.
 
     Attributes:
-      search_deg: half-width of the coarse search per axis (0: no search, gradient steps only).
+      search_deg: half-width of the coarse search per axis, the largest error expected per axis
+        of the rotation vector (0: no search, gradient steps only, within one coarse step).
       sigmas_deg: attraction decay lengths, coarse to fine; the search runs on the first, with a
         grid step equal to it. None: from the data (``targets.default_sigmas``).
       steps: Adam steps per scale.
@@ -123,8 +125,9 @@ def score_candidates(rotvecs: jax.Array, edges: EdgePoints, maps: jax.Array, map
 
 @functools.partial(jax.jit, static_argnames=("steps",))
 def ascend(rotvecs: jax.Array, edges: EdgePoints, maps: jax.Array, map_scale: float, step_size: float,
-           steps: int) -> jax.Array:
-    """Adam on the loss of each of K corrections independently (vmapped). rotvecs: [K, 3] -> [K, 3]."""
+           bound: float, steps: int) -> jax.Array:
+    """Adam on the loss of each of K corrections independently (vmapped), each rotation-vector
+    component kept within +-bound (radians). rotvecs: [K, 3] -> [K, 3]."""
     optimizer = optax.adam(step_size)
     loss_grad = jax.grad(lambda w: camera_loss(axis_angle_to_matrix(w), edges, maps, map_scale))
 
@@ -132,7 +135,7 @@ def ascend(rotvecs: jax.Array, edges: EdgePoints, maps: jax.Array, map_scale: fl
         def body(carry, _):
             w, state = carry
             updates, state = optimizer.update(loss_grad(w), state, w)
-            return (optax.apply_updates(w, updates), state), None
+            return (jnp.clip(optax.apply_updates(w, updates), -bound, bound), state), None
 
         (w, _), _ = jax.lax.scan(body, (w, optimizer.init(w)), None, length=steps)
         return w
@@ -179,9 +182,12 @@ def refine_targets(targets: CameraTargets, config: RefineConfig = RefineConfig()
         grid = np.zeros((1, 3), np.float32)
         starts = grid
     rotvecs = jnp.asarray(starts)
+    # The answer stays in the box the caller vouched for (a coarse step beyond it): far outside,
+    # other parts of the scene come into view and may align by chance.
+    bound = float(search + step)
     for s, sigma in enumerate(targets.sigmas):
         rotvecs = ascend(rotvecs, edges, targets.maps[s], targets.map_scales[s],
-                         float(config.learning_rate * sigma), config.steps)
+                         float(config.learning_rate * sigma), bound, config.steps)
     final = np.asarray(score_candidates(rotvecs, edges, targets.maps[-1], targets.map_scales[-1], config.batch))
     rotvecs = np.asarray(rotvecs, np.float64)
     best = int(np.argmax(final))

@@ -18,8 +18,10 @@ from mamv2xcalib_jax.refinement.lidar_features import LidarEdges, lidar_edges
 from mamv2xcalib_jax.refinement.objective import EdgePoints
 
 
-# Beyond this angle between the LiDAR's and the camera's lines of sight, depth edges are not used.
-_PARALLAX_LIMIT = np.deg2rad(10.0)
+# Angles between the LiDAR's and the camera's lines of sight: up to the first, an occluding contour
+# is the same line for both (a pole's silhouette moves on it by its radius times the angle); beyond
+# the second, depth edges are not used.
+_PARALLAX_ONSET, _PARALLAX_LIMIT = np.deg2rad(5.0), np.deg2rad(15.0)
 
 
 class CameraFrame(NamedTuple):
@@ -110,16 +112,18 @@ def frame_edge_points(frame: CameraFrame, edges: LidarEdges, margin: float, reso
     radians can bring into view, at most ``max_points`` (drawn with probability by weight), in
     random order.
 
-    Two weights follow the camera's viewpoint relative to the LiDAR (the camera centre is fixed by
+    The weights are the edge strengths, scaled by kind (see the comment in the code) and by two
+    factors that follow the camera's viewpoint relative to the LiDAR (the camera centre is fixed by
     the extrinsic whatever its rotation error):
     - a contour known only to lie somewhere on a span the camera sees wider than ``resolution``
       radians tells less about the rotation: its weight is scaled by resolution / (seen span). From
       the LiDAR's own viewpoint a span is one scan step, but a camera elsewhere (a roadside camera
       above a vehicle's LiDAR) may see the gap between two beams on the ground metres long;
-    - an occluding contour is a property of the viewpoint: seen from directions more than
-      ``_PARALLAX_LIMIT`` apart, the silhouette of an object runs along other lines on it. A depth
-      edge's weight fades linearly to 0 as the angle between the LiDAR's and the camera's rays to
-      it grows to that limit (intensity edges are painted on the surface and keep theirs).
+    - an occluding contour is a property of the viewpoint: seen from directions far apart, the
+      silhouette of an object runs along other lines on it. A depth edge's weight fades linearly
+      from 1 to 0 as the angle between the LiDAR's and the camera's rays to it grows from
+      ``_PARALLAX_ONSET`` to ``_PARALLAX_LIMIT`` (intensity edges are painted on the surface and
+      keep theirs).
     Returns: (points [M, 3], normals [M, 3], spans [M, 3], weights [M]).
     """
     T = np.asarray(frame.lidar_to_camera, np.float64)
@@ -135,9 +139,19 @@ def frame_edge_points(frame: CameraFrame, edges: LidarEdges, margin: float, reso
     cosine = np.sum(from_lidar * points, axis=1) / np.maximum(
         np.linalg.norm(from_lidar, axis=1) * np.linalg.norm(points, axis=1), 1e-12)
     parallax = np.arccos(np.clip(cosine, -1.0, 1.0))
-    weights = np.where(edges.is_depth, weights * np.clip(1.0 - parallax / _PARALLAX_LIMIT, 0.0, 1.0), weights)
+    fade = np.clip((_PARALLAX_LIMIT - parallax) / (_PARALLAX_LIMIT - _PARALLAX_ONSET), 0.0, 1.0)
+    weights = np.where(edges.is_depth, weights * fade, weights)
     height, width = np.asarray(frame.image).shape[:2]
-    keep = np.flatnonzero(_in_search_cone(points, np.asarray(frame.intrinsics, np.float64), height, width, margin))
+    K = np.asarray(frame.intrinsics, np.float64)
+    # The two kinds enter a frame's score with weights in proportion to the square root of their
+    # total weight in view, not to the total itself: a road full of paint gives many intensity
+    # edges, which then neither drown the fewer depth edges nor (repeated dashes) their uniqueness.
+    in_view = _in_search_cone(points, K, height, width, 0.0)
+    for kind in (True, False):
+        total = weights[in_view & (edges.is_depth == kind)].sum()
+        if total > 0:
+            weights = np.where(edges.is_depth == kind, weights / np.sqrt(total), weights)
+    keep = np.flatnonzero(_in_search_cone(points, K, height, width, margin))
     if len(keep) > max_points:
         p = weights[keep]
         keep = rng.choice(keep, size=max_points, replace=False, p=p / p.sum())
