@@ -57,7 +57,7 @@ class RefineConfig:
     sigmas_deg: tuple[float, ...] | None = None
     steps: int = 40
     learning_rate: float = 0.25
-    keep: int = 8
+    keep: int = 16
     max_points: int = 4096
     search_points: int = 1024
     orientation_bins: int = 4
