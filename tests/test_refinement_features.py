@@ -215,6 +215,8 @@ def _frame(**changes):
     ("points", np.zeros((5, 2)), "points must be"),
     ("points", np.full((5, 4), np.nan), "no finite point"),
     ("distortion", np.array([0.1, np.inf, 0, 0]), "distortion holds NaN"),
+    ("image", np.full((60, 80), np.nan, np.float32), "image holds NaN"),
+    ("image", np.zeros((4, 80, 3), np.uint8), "image must be"),
 ])
 def test_bad_frames_raise_naming_the_field(field, value, message):
     with pytest.raises(ValueError, match=message):

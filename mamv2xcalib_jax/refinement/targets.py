@@ -77,6 +77,8 @@ def check_frame(frame: CameraFrame, index: int = 0) -> None:
     image = np.asarray(frame.image)
     if image.ndim not in (2, 3) or min(image.shape[:2]) < 8:
         raise ValueError(f"{where}: image must be [H, W] or [H, W, 3] with H, W >= 8, got {image.shape}")
+    if np.issubdtype(image.dtype, np.floating) and not np.all(np.isfinite(image)):
+        raise ValueError(f"{where}: image holds NaN or inf")
     points = np.asarray(frame.points)
     if points.ndim != 2 or points.shape[1] not in (3, 4):
         raise ValueError(f"{where}: points must be [N, 3] or [N, 4], got {points.shape}")
