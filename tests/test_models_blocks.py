@@ -113,3 +113,42 @@ def test_drop_path_drops_whole_samples_and_rescales():
     assert np.all(per_sample.min(axis=1) == per_sample.max(axis=1))
     assert np.mean(~kept) == pytest.approx(0.25, abs=0.03)
     np.testing.assert_array_equal(Drop(True).apply({}, x, 0.25), x)
+
+
+def _numpy_conv(x: np.ndarray, kernel: np.ndarray, strides, padding) -> np.ndarray:
+    """Brute-force NHWC x HWIO convolution (cross-correlation, as lax and PyTorch define it)."""
+    (sh, sw), ((pt, pb), (pl, pr)) = strides, padding
+    kh, kw = kernel.shape[:2]
+    padded = np.pad(x, ((0, 0), (pt, pb), (pl, pr), (0, 0)))
+    out_h, out_w = (padded.shape[1] - kh) // sh + 1, (padded.shape[2] - kw) // sw + 1
+    out = np.zeros((x.shape[0], out_h, out_w, kernel.shape[3]))
+    for r in range(out_h):
+        for c in range(out_w):
+            window = padded[:, r * sh : r * sh + kh, c * sw : c * sw + kw]  # [B, kh, kw, C]
+            out[:, r, c] = np.einsum("bijc,ijco->bo", window, kernel)
+    return out
+
+
+@pytest.mark.parametrize("kernel_hw, strides, channels", [
+    ((1, 1), (1, 1), 24), ((1, 1), (2, 2), 24), ((3, 3), (1, 1), 24), ((3, 3), (2, 2), 24),
+    ((1, 5), (1, 1), 32), ((5, 1), (1, 1), 32), ((7, 7), (1, 1), 2),
+])
+def test_conv_routes_match_a_brute_force_convolution_and_xla_gradients(kernel_hw, strides, channels):
+    from mamv2xcalib_jax.models.layers import conv_general_dilated
+
+    kh, kw = kernel_hw
+    padding = ((kh // 2, kh // 2), (kw // 2, kw // 2))
+    x = jax.random.normal(jax.random.key(0), (2, 9, 10, channels))
+    kernel = jax.random.normal(jax.random.key(1), (kh, kw, channels, 6)) / np.sqrt(kh * kw * channels)
+    numbers = jax.lax.conv_dimension_numbers(x.shape, kernel.shape, ("NHWC", "HWIO", "NHWC"))
+    ours = lambda x_, k_: conv_general_dilated(x_, k_, strides, padding, dimension_numbers=numbers)  # noqa: E731
+    xla = lambda x_, k_: jax.lax.conv_general_dilated(x_, k_, strides, padding, dimension_numbers=numbers)  # noqa: E731
+    np.testing.assert_allclose(jax.jit(ours)(x, kernel), _numpy_conv(np.asarray(x, np.float64),
+                               np.asarray(kernel, np.float64), strides, padding), atol=2e-5)
+    takes_tap_route = kernel_hw != (1, 1) and channels >= 16
+    assert ("custom_vjp" in str(jax.make_jaxpr(ours)(x, kernel))) == takes_tap_route
+    probe = jax.random.normal(jax.random.key(2), xla(x, kernel).shape)
+    loss = lambda conv: lambda x_, k_: jnp.vdot(conv(x_, k_), probe)  # noqa: E731
+    ours_grads = jax.jit(jax.grad(loss(ours), argnums=(0, 1)))(x, kernel)
+    for got, want in zip(ours_grads, jax.grad(loss(xla), argnums=(0, 1))(x, kernel)):
+        np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-5)
