@@ -14,6 +14,7 @@ from typing import Iterable, Sequence
 import numpy as np
 from jax.sharding import Mesh
 
+from mamv2xcalib_jax.calibration.self_test import rotation_angle_deg
 from mamv2xcalib_jax.geometry import (matrix_to_quaternion, matrix_to_roll_pitch_yaw, mean_quaternion,
                                      quaternion_to_matrix)
 from mamv2xcalib_jax.inference import CascadeStage, run_cascade
@@ -56,7 +57,7 @@ class Calibration:
 
     def summary(self) -> dict:
         roll, pitch, yaw = np.rad2deg(np.asarray(matrix_to_roll_pitch_yaw(self.correction.astype(np.float32))))
-        angle = np.rad2deg(np.arccos(np.clip((np.trace(self.correction) - 1) / 2, -1, 1)))
+        angle = rotation_angle_deg(self.correction)
         return {"correction_deg": float(angle), "roll_deg": float(roll), "pitch_deg": float(pitch),
                 "yaw_deg": float(yaw), "samples": int(len(self.sample_ids)),
                 "spread_deg_median": float(np.median(self.spread_deg)),
@@ -72,5 +73,5 @@ def calibrate(stages: Sequence[CascadeStage], batches: Iterable[dict], mesh: Mes
     result = run_cascade(stages, _with_rotation(batches, start), mesh, total=total, progress=progress)
     mean = average_rotation(result.corrections)
     relative = np.einsum("nji,jk->nik", result.corrections.astype(np.float64), mean)
-    spread = np.rad2deg(np.arccos(np.clip((np.trace(relative, axis1=1, axis2=2) - 1) / 2, -1, 1)))
+    spread = rotation_angle_deg(relative)
     return Calibration(mean, result.corrections, result.sample_ids, spread)

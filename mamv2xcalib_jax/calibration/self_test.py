@@ -12,19 +12,20 @@ from __future__ import annotations
 import dataclasses
 from typing import Callable
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 
-from mamv2xcalib_jax.geometry import euler_xyz_to_matrix
+from mamv2xcalib_jax.geometry import euler_xyz_to_matrix, rotation_angle
 
 THRESHOLDS_DEG = (0.5, 1.0, 2.0)
 
 
 def rotation_angle_deg(R: np.ndarray) -> np.ndarray:
-    """Geodesic angle in degrees of rotation matrices, accurate near 0 and 180 deg (atan2 of the
-    skew and symmetric parts, not arccos of the trace). R: [..., 3, 3] -> [...] float64."""
-    R = np.asarray(R, np.float64)
-    skew = np.stack([R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]], -1)
-    return np.rad2deg(np.arctan2(np.linalg.norm(skew, axis=-1) / 2.0, (np.trace(R, axis1=-2, axis2=-1) - 1.0) / 2.0))
+    """Geodesic angle in degrees of rotation matrices: ``geometry.rotation_angle`` (accurate near 0
+    and 180 deg) in float64, for NumPy callers. R: [..., 3, 3] -> [...] float64."""
+    with jax.enable_x64(True):
+        return np.rad2deg(np.asarray(rotation_angle(jnp.asarray(R, jnp.float64)), np.float64))
 
 
 def _nearest_rotation(R: np.ndarray) -> np.ndarray:
