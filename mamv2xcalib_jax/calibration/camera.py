@@ -24,6 +24,7 @@ from mamv2xcalib_jax.experiment import ExperimentConfig
 from mamv2xcalib_jax.inference import CascadeStage
 from mamv2xcalib_jax.pipeline.loader import BatchLoader
 from mamv2xcalib_jax.readers import DataError, FrameRecord
+from mamv2xcalib_jax.readers.calibration import corrected_extrinsic
 from mamv2xcalib_jax.refinement import CameraFrame, RefineConfig, RefinementResult, frame_from_record, refine_rotation
 
 log = logging.getLogger(__name__)
@@ -102,12 +103,6 @@ def load_camera(name: str, records: Sequence[FrameRecord], config: ExperimentCon
     return CameraData(name, usable, batches, frames, skipped)
 
 
-def _start_extrinsic(T: np.ndarray, start: np.ndarray) -> np.ndarray:
-    rotation = np.eye(4)
-    rotation[:3, :3] = start
-    return rotation @ np.asarray(T, np.float64)
-
-
 def calibrate_camera(data: CameraData, method: Method, mesh: Mesh | None, start: np.ndarray | None = None,
                      progress: bool = False) -> CameraResult:
     """Calibrate one camera from the start rotation ``start`` [3, 3] (default: the identity)."""
@@ -119,7 +114,7 @@ def calibrate_camera(data: CameraData, method: Method, mesh: Mesh | None, start:
         correction = network.correction
     if method.refine is not None:
         initial = correction @ start
-        frames = [frame._replace(lidar_to_camera=_start_extrinsic(frame.lidar_to_camera, initial))
+        frames = [frame._replace(lidar_to_camera=corrected_extrinsic(initial, frame.lidar_to_camera))
                   for frame in data.frames]
         refinement = refine_rotation(frames, method.refine)
         correction = refinement.correction @ correction

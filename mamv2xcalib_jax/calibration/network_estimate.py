@@ -18,6 +18,7 @@ from mamv2xcalib_jax.calibration.self_test import rotation_angle_deg
 from mamv2xcalib_jax.geometry import (matrix_to_quaternion, matrix_to_roll_pitch_yaw, mean_quaternion,
                                      quaternion_to_matrix)
 from mamv2xcalib_jax.inference import CascadeStage, run_cascade
+from mamv2xcalib_jax.readers.calibration import corrected_extrinsic
 
 
 def average_rotation(rotations: np.ndarray) -> np.ndarray:
@@ -51,9 +52,7 @@ class Calibration:
 
     def correct(self, lidar_to_camera: np.ndarray) -> np.ndarray:
         """The corrected 4x4 extrinsic for a nominal one."""
-        rotation = np.eye(4)
-        rotation[:3, :3] = self.correction
-        return rotation @ np.asarray(lidar_to_camera, np.float64)
+        return corrected_extrinsic(self.correction, lidar_to_camera)
 
     def summary(self) -> dict:
         roll, pitch, yaw = np.rad2deg(np.asarray(matrix_to_roll_pitch_yaw(self.correction.astype(np.float32))))

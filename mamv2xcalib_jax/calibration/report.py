@@ -11,12 +11,7 @@ import numpy as np
 from mamv2xcalib_jax.calibration.camera import CameraData, CameraResult, Method
 from mamv2xcalib_jax.calibration.writers import (CameraResult as WrittenCamera, correction_parameters, draw_overlays,
                                                  write_camera_calibrations)
-from mamv2xcalib_jax.readers.calibration import rigid_transform
-
-
-def corrected_extrinsic(C: np.ndarray, T: np.ndarray) -> np.ndarray:
-    """[C 0; 0 1] T: the corrected 4x4 extrinsic of a nominal one. C [3, 3], T [4, 4]."""
-    return rigid_transform(np.asarray(C, np.float64), np.zeros(3)) @ np.asarray(T, np.float64)
+from mamv2xcalib_jax.readers.calibration import corrected_extrinsic
 
 
 def camera_confidence(data: CameraData, result: CameraResult, checks: dict, state: str, reasons: list[str],

@@ -66,6 +66,13 @@ def rigid_transform(rotation: np.ndarray, translation: np.ndarray) -> np.ndarray
     return T
 
 
+def corrected_extrinsic(C: np.ndarray, T: np.ndarray) -> np.ndarray:
+    """[C 0; 0 1] T: the extrinsic T with the camera turned by the rotation C about its own centre
+    (R' = C R, t' = C t), as a calibration's correction (or a known start rotation) applies.
+    C [3, 3], T [4, 4] -> [4, 4] float64."""
+    return rigid_transform(np.asarray(C, np.float64), np.zeros(3)) @ np.asarray(T, np.float64)
+
+
 def invert_rigid(T: np.ndarray) -> np.ndarray:
     """Inverse of a [4, 4] rigid transform, in closed form: [R^T, -R^T t]."""
     R, t = T[:3, :3], T[:3, 3]

@@ -29,6 +29,7 @@ import numpy as np
 import optax
 
 from mamv2xcalib_jax.geometry.rotations import axis_angle_to_matrix
+from mamv2xcalib_jax.readers.calibration import corrected_extrinsic
 from mamv2xcalib_jax.refinement.objective import EdgePoints, camera_loss, camera_score
 from mamv2xcalib_jax.refinement.targets import CameraFrame, CameraTargets, build_targets
 
@@ -226,13 +227,8 @@ def refine_rotation(frames: Sequence[CameraFrame], config: RefineConfig = Refine
     before, frames_before = camera_score(identity, targets.edges, targets.maps[-1], targets.map_scales[-1])
     after, frames_after = camera_score(jnp.asarray(correction, jnp.float32), targets.edges, targets.maps[-1],
                                        targets.map_scales[-1])
-    refined = []
-    for frame in frames:
-        T = np.array(frame.lidar_to_camera, np.float64)
-        T[:3, :3] = correction @ T[:3, :3]
-        T[:3, 3] = correction @ T[:3, 3]
-        refined.append(T)
-    return RefinementResult(correction=correction, lidar_to_camera=np.stack(refined), score_before=float(before),
+    refined = np.stack([corrected_extrinsic(correction, frame.lidar_to_camera) for frame in frames])
+    return RefinementResult(correction=correction, lidar_to_camera=refined, score_before=float(before),
                             score_after=float(after), runner_up_score=outcome.runner_up,
                             frame_scores_before=np.asarray(frames_before, np.float64),
                             frame_scores_after=np.asarray(frames_after, np.float64), iterations=outcome.iterations,
