@@ -89,6 +89,22 @@ def load_camera(name: str, records: Sequence[FrameRecord], config: ExperimentCon
                 raise
             skipped.append((record.frame_id, str(error)))
             log.warning("camera %s: frame %s skipped: %s", name, record.frame_id, error)
+    return _with_batches(name, usable, frames, skipped, config, method, mesh, strict, progress)
+
+
+def camera_halves(data: CameraData, config: ExperimentConfig | None, method: Method, mesh: Mesh | None,
+                  strict: bool = False) -> tuple[CameraData, CameraData]:
+    """The even and the odd frames of a loaded camera (the halves check). The refinement's frames
+    are sliced from ``data``, not read again; only the cascade's batches are rebuilt, as they group
+    the half's records."""
+    return tuple(_with_batches(data.name, data.records[i::2], data.frames[i::2], [], config, method, mesh, strict)
+                 for i in (0, 1))
+
+
+def _with_batches(name: str, usable: list[FrameRecord], frames: list[CameraFrame], skipped: list[tuple[str, str]],
+                  config: ExperimentConfig | None, method: Method, mesh: Mesh | None, strict: bool,
+                  progress: bool = False) -> CameraData:
+    """The CameraData of ``usable`` records (and their refinement ``frames``) with the cascade's batches."""
     batches = []
     if method.stages and usable:
         # Calibration uses every frame it is given: no distance bound, no stored perturbations.

@@ -71,7 +71,7 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
     from tqdm import tqdm
 
-    from mamv2xcalib_jax.calibration.camera import Method, calibrate_camera, load_camera
+    from mamv2xcalib_jax.calibration.camera import Method, calibrate_camera, camera_halves, load_camera
     from mamv2xcalib_jax.calibration.confidence import EXIT_CODES, verdict, worst_verdict
     from mamv2xcalib_jax.calibration.report import camera_confidence, format_summary, write_camera
     from mamv2xcalib_jax.calibration.writers import write_result_file
@@ -125,8 +125,7 @@ def run(args: argparse.Namespace) -> int:
             halves = None
             if len(data.records) > 1:
                 halves = []
-                for half in (data.records[0::2], data.records[1::2]):
-                    part = load_camera(name, half, config, method, mesh, strict=args.strict)
+                for part in camera_halves(data, config, method, mesh, strict=args.strict):
                     halves.append(calibrate_camera(part, method, mesh).correction)
                     bar.update()
             checks = {
