@@ -1,8 +1,11 @@
-"""One camera's loaded data: the halves of the consistency check come from what is loaded."""
+"""One camera's loaded data: the halves of the consistency check come from what is loaded, and the
+refinement's per-camera preprocessing is made once for all calibrations of the camera."""
+
+import numpy as np
 
 from mamv2xcalib_jax.calibration import camera
-from mamv2xcalib_jax.calibration.camera import CameraData, Method, camera_halves
-from mamv2xcalib_jax.refinement import RefineConfig
+from mamv2xcalib_jax.calibration.camera import CameraData, Method, calibrate_camera, camera_halves
+from mamv2xcalib_jax.refinement import CameraFrame, RefineConfig, RefinementResult
 
 
 def test_halves_slice_the_loaded_frames_without_reading_them_again(monkeypatch):
@@ -17,3 +20,24 @@ def test_halves_slice_the_loaded_frames_without_reading_them_again(monkeypatch):
     assert (odd.records, odd.frames) == (records[1::2], frames[1::2])
     assert even.skipped == odd.skipped == [] and even.batches == odd.batches == []
     assert even.name == odd.name == "cam"
+
+
+def test_the_refinement_preprocessing_is_made_once_per_camera(monkeypatch):
+    prepared, scenes = [], []
+
+    def prepare(frames, config):
+        prepared.append(list(frames))
+        return f"scene{len(prepared)}"
+
+    def refine(frames, config, scene):
+        scenes.append(scene)
+        return RefinementResult(np.eye(3), np.stack([f.lidar_to_camera for f in frames]), 0.0, 0.0, float("nan"),
+                                np.zeros(1), np.zeros(1), 0, 0, 0.0)
+
+    monkeypatch.setattr(camera, "prepare_refinement", prepare)
+    monkeypatch.setattr(camera, "refine_rotation", refine)
+    frame = CameraFrame(np.zeros((8, 8)), np.zeros((1, 3)), np.eye(3), np.eye(4))
+    data = CameraData("cam", ["record"], [], [frame], [])
+    for start in (None, np.diag([1.0, -1.0, -1.0]), np.eye(3)):
+        calibrate_camera(data, Method(refine=RefineConfig()), None, start)
+    assert prepared == [[frame]] and scenes == ["scene1"] * 3

@@ -14,7 +14,8 @@ from mamv2xcalib_jax.refinement.image_features import (
     orientation_channels,
 )
 from mamv2xcalib_jax.refinement.lidar_features import lidar_edges, scan_neighbours
-from mamv2xcalib_jax.refinement.targets import CameraFrame, build_targets, check_frame, default_sigmas
+from mamv2xcalib_jax.refinement.targets import (CameraFrame, build_targets, check_frame, default_sigmas,
+                                                prepare_scene)
 
 STEP = np.deg2rad(0.25)
 
@@ -234,6 +235,26 @@ def test_build_targets_pads_to_one_shape_and_sets_scales_from_the_data():
     sigmas = default_sigmas(np.deg2rad(6.0), np.deg2rad(0.2), 2000.0)
     np.testing.assert_allclose(np.rad2deg(sigmas), [1.0, 0.5, 0.25, 0.125])
     assert min(default_sigmas(np.deg2rad(6.0), np.deg2rad(0.2), 100.0)) >= 2.0 / 100.0 - 1e-12
+
+
+def test_a_scene_prepared_once_gives_the_targets_of_any_start_extrinsic():
+    frame = _frame()
+    scene = prepare_scene([frame], np.deg2rad(3.0))
+    turn = cv2.Rodrigues(np.deg2rad(np.array([1.0, -2.0, 0.5])))[0]
+    T = frame.lidar_to_camera.copy()
+    T[:3] = turn @ T[:3]
+    start = frame._replace(lidar_to_camera=T)
+    fresh = build_targets([start], search=np.deg2rad(3.0), max_points=128, seed=2)
+    reused = build_targets([start], search=np.deg2rad(3.0), max_points=128, seed=2, scene=scene)
+    for a, b in zip(fresh.edges, reused.edges):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert (fresh.map_scales, fresh.sigmas, fresh.image_size) == (reused.map_scales, reused.sigmas, reused.image_size)
+    for a, b in zip(fresh.maps, reused.maps):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    with pytest.raises(ValueError, match="prepared for"):
+        build_targets([start], search=np.deg2rad(4.0), max_points=128, scene=scene)
+    with pytest.raises(ValueError, match="prepared for"):
+        build_targets([start, start], search=np.deg2rad(3.0), max_points=128, scene=scene)
 
 
 def test_depth_edges_fade_with_parallax_intensity_edges_do_not():

@@ -25,7 +25,8 @@ from mamv2xcalib_jax.inference import CascadeStage
 from mamv2xcalib_jax.pipeline.loader import BatchLoader
 from mamv2xcalib_jax.readers import DataError, FrameRecord
 from mamv2xcalib_jax.readers.calibration import corrected_extrinsic
-from mamv2xcalib_jax.refinement import CameraFrame, RefineConfig, RefinementResult, frame_from_record, refine_rotation
+from mamv2xcalib_jax.refinement import (CameraFrame, CameraScene, RefineConfig, RefinementResult, frame_from_record,
+                                        prepare_refinement, refine_rotation)
 
 log = logging.getLogger(__name__)
 
@@ -52,13 +53,16 @@ class Method:
 class CameraData:
     """One camera's usable frames, read once: ``records``, the network's host ``batches`` (with a
     placeholder rotation) and the refinement's ``frames``; ``skipped`` (frame id, reason) for every
-    frame that could not be read."""
+    frame that could not be read. ``scenes``: the refinement's extrinsic-independent preprocessing
+    of ``frames`` per RefineConfig, made by the first calibration that needs it and reused by the
+    others (restarts, self-test trials)."""
 
     name: str
     records: list[FrameRecord]
     batches: list[dict]
     frames: list[CameraFrame]
     skipped: list[tuple[str, str]]
+    scenes: dict[RefineConfig, CameraScene] = dataclasses.field(default_factory=dict, repr=False)
 
 
 @dataclasses.dataclass
@@ -132,6 +136,8 @@ def calibrate_camera(data: CameraData, method: Method, mesh: Mesh | None, start:
         initial = correction @ start
         frames = [frame._replace(lidar_to_camera=corrected_extrinsic(initial, frame.lidar_to_camera))
                   for frame in data.frames]
-        refinement = refine_rotation(frames, method.refine)
+        if method.refine not in data.scenes:
+            data.scenes[method.refine] = prepare_refinement(data.frames, method.refine)
+        refinement = refine_rotation(frames, method.refine, data.scenes[method.refine])
         correction = refinement.correction @ correction
     return CameraResult(correction, network, refinement, time.perf_counter() - began)

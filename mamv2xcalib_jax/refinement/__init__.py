@@ -30,22 +30,26 @@ from mamv2xcalib_jax.refinement.optimize import (
     RefineConfig,
     RefinementResult,
     SearchOutcome,
+    prepare_refinement,
     refine_rotation,
     refine_targets,
     search_grid,
 )
 from mamv2xcalib_jax.refinement.targets import (
     CameraFrame,
+    CameraScene,
     CameraTargets,
     build_targets,
     check_frame,
     default_sigmas,
     frame_from_record,
+    prepare_scene,
 )
 
 __all__ = [
     "AttractionMap",
     "CameraFrame",
+    "CameraScene",
     "CameraTargets",
     "EdgePoints",
     "ImageEdges",
@@ -65,6 +69,8 @@ __all__ = [
     "image_edges",
     "lidar_edges",
     "orientation_channels",
+    "prepare_refinement",
+    "prepare_scene",
     "refine_rotation",
     "refine_targets",
     "sample_map",

@@ -31,7 +31,7 @@ import optax
 from mamv2xcalib_jax.geometry.rotations import axis_angle_to_matrix
 from mamv2xcalib_jax.readers.calibration import corrected_extrinsic
 from mamv2xcalib_jax.refinement.objective import EdgePoints, camera_loss, camera_score
-from mamv2xcalib_jax.refinement.targets import CameraFrame, CameraTargets, build_targets
+from mamv2xcalib_jax.refinement.targets import CameraFrame, CameraScene, CameraTargets, build_targets, prepare_scene
 
 
 @dataclasses.dataclass(frozen=True)
@@ -80,7 +80,7 @@ class RefinementResult(NamedTuple):
       frame_scores_before, frame_scores_after: [F] the same per frame.
       iterations: gradient steps taken along the winning path.
       candidates: corrections scored in the search.
-      seconds: wall time, preprocessing included.
+      seconds: wall time, preprocessing included (of a scene passed in, only the rest).
     """
 
     correction: np.ndarray
@@ -205,22 +205,38 @@ def _check_config(config: RefineConfig) -> None:
         raise ValueError(f"invalid RefineConfig {config}")
 
 
-def refine_rotation(frames: Sequence[CameraFrame], config: RefineConfig = RefineConfig()) -> RefinementResult:
+def _sigmas(config: RefineConfig) -> tuple[float, ...] | None:
+    return None if config.sigmas_deg is None else tuple(float(np.deg2rad(s)) for s in config.sigmas_deg)
+
+
+def prepare_refinement(frames: Sequence[CameraFrame], config: RefineConfig = RefineConfig()) -> CameraScene:
+    """The part of ``refine_rotation``'s preprocessing that does not depend on the frames' extrinsics
+    (LiDAR edges, image attraction maps), to pass to every refinement of the same frames from
+    other starts. Raises as ``refine_rotation``."""
+    _check_config(config)
+    return prepare_scene(frames, float(np.deg2rad(config.search_deg)), _sigmas(config), config.orientation_bins,
+                         config.use_intensity)
+
+
+def refine_rotation(frames: Sequence[CameraFrame], config: RefineConfig = RefineConfig(),
+                    scene: CameraScene | None = None) -> RefinementResult:
     """Refine the rotation of one camera's extrinsic from its frames, train-free.
 
     All frames share one correction R_c (left-multiplied: R' = R_c R, t' = R_c t), found by a coarse
     search and gradient ascent of the edge alignment score (module docstring). Start from the
     network's estimate or the nominal extrinsic, given as each frame's ``lidar_to_camera``.
 
-    Args: frames: F CameraFrames of one camera (one image size); config: RefineConfig.
+    Args: frames: F CameraFrames of one camera (one image size); config: RefineConfig; scene:
+      ``prepare_refinement(frames, config)`` of the same frames (their extrinsics may differ), when
+      the camera is refined from several starts; None: prepared here.
     Returns: RefinementResult.
-    Raises: ValueError naming the frame and field for bad shapes or NaN / inf input.
+    Raises: ValueError naming the frame and field for bad shapes or NaN / inf input, or for a
+      scene of other frames or another config.
     """
     _check_config(config)
     start = time.perf_counter()
-    sigmas = None if config.sigmas_deg is None else tuple(float(np.deg2rad(s)) for s in config.sigmas_deg)
-    targets = build_targets(frames, float(np.deg2rad(config.search_deg)), sigmas, config.max_points,
-                            config.orientation_bins, config.use_intensity, config.seed)
+    targets = build_targets(frames, float(np.deg2rad(config.search_deg)), _sigmas(config), config.max_points,
+                            config.orientation_bins, config.use_intensity, config.seed, scene)
     outcome = refine_targets(targets, config)
     correction = np.asarray(axis_angle_to_matrix(jnp.asarray(outcome.rotvec, jnp.float32)), np.float64)
     identity = jnp.eye(3, dtype=jnp.float32)

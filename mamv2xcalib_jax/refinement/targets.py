@@ -1,7 +1,9 @@
 """From a camera's frames (image, cloud, K, distortion, initial extrinsic) to the arrays the
 objective reads: LiDAR edge points in the initial camera frame and multi-scale attraction maps.
 
-NumPy / OpenCV preprocessing, done once per calibration; the results are float32 JAX arrays.
+NumPy / OpenCV preprocessing; the results are float32 JAX arrays. What does not depend on the
+extrinsics (LiDAR edges, image attraction maps: ``prepare_scene``) is done once per camera, the
+rest (``build_targets``) once per calibration.
 """
 
 from __future__ import annotations
@@ -181,9 +183,76 @@ def default_sigmas(search: float, angular_step: float, focal: float) -> tuple[fl
     return tuple(float(s) for s in sigmas)
 
 
+class CameraScene(NamedTuple):
+    """What ``build_targets`` needs from a camera's frames that does not depend on their extrinsics:
+    the LiDAR edges of each cloud and the image attraction maps. Built once per camera
+    (``prepare_scene``), it serves every calibration of the camera from another start extrinsic.
+
+    Attributes:
+      lidar: F LidarEdges, in each frame's LiDAR frame.
+      step: the LiDAR's median angular step, radians (nan: unknown).
+      focal: pixels, sqrt(fx fy) of the first frame.
+      maps, map_scales, sigmas, image_size: as CameraTargets.
+      settings: (search, sigmas asked for or None, orientation_bins, use_intensity) it was built with.
+    """
+
+    lidar: tuple
+    step: float
+    focal: float
+    maps: tuple
+    map_scales: tuple
+    sigmas: tuple
+    image_size: tuple
+    settings: tuple
+
+
+def _check_frames(frames: Sequence[CameraFrame]) -> tuple[int, int]:
+    """Validates the frames (``check_frame``); returns their one image size (H, W)."""
+    if not frames:
+        raise ValueError("no frames given")
+    for index, frame in enumerate(frames):
+        check_frame(frame, index)
+    sizes = {np.asarray(frame.image).shape[:2] for frame in frames}
+    if len(sizes) != 1:
+        raise ValueError(f"all frames of a camera must share one image size, got {sorted(sizes)}")
+    (height, width), = sizes
+    return int(height), int(width)
+
+
+def prepare_scene(frames: Sequence[CameraFrame], search: float, sigmas: Sequence[float] | None = None,
+                  orientation_bins: int = 4, use_intensity: bool = True) -> CameraScene:
+    """The extrinsic-independent part of ``build_targets`` (same arguments; frames' lidar_to_camera
+    is not read). Raises: ValueError naming the frame and field for bad shapes or NaN / inf input."""
+    height, width = _check_frames(frames)
+    settings = (float(search), None if sigmas is None else tuple(float(s) for s in sigmas), int(orientation_bins),
+                bool(use_intensity))
+    # One camera: the first frame's focal length turns angles into pixels for all (one map size).
+    K0 = np.asarray(frames[0].intrinsics, np.float64)
+    focal = float(np.sqrt(K0[0, 0] * K0[1, 1]))
+    edges = [lidar_edges(frame.points, use_intensity=use_intensity) for frame in frames]
+    steps = [e.angular_step for e in edges if np.isfinite(e.angular_step)]
+    step = float(np.median(steps)) if steps else float("nan")
+    sigmas = default_sigmas(search, step, focal) if sigmas is None else tuple(float(s) for s in sigmas)
+    maps = [[] for _ in sigmas]
+    scales = [None] * len(sigmas)
+    # Blur away image detail finer than the scan can resolve (half its angular step).
+    smoothing = max(1.0, 0.5 * step * focal) if np.isfinite(step) else 1.0
+    for frame in frames:
+        K = np.asarray(frame.intrinsics, np.float64)
+        image = image_edges(undistort_image(np.asarray(frame.image), K, frame.distortion), smoothing)
+        channels = orientation_channels(image, orientation_bins)
+        for s, sigma in enumerate(sigmas):
+            attraction = attraction_map(channels, sigma * focal)
+            maps[s].append(attraction.values)
+            scales[s] = attraction.scale
+    return CameraScene(lidar=tuple(edges), step=step, focal=focal, maps=tuple(jnp.asarray(np.stack(m)) for m in maps),
+                       map_scales=tuple(float(s) for s in scales), sigmas=tuple(float(s) for s in sigmas),
+                       image_size=(height, width), settings=settings)
+
+
 def build_targets(frames: Sequence[CameraFrame], search: float, sigmas: Sequence[float] | None = None,
                   max_points: int = 4096, orientation_bins: int = 4, use_intensity: bool = True,
-                  seed: int = 0) -> CameraTargets:
+                  seed: int = 0, scene: CameraScene | None = None) -> CameraTargets:
     """Edge points and attraction maps of a camera's frames (one image size for all frames).
 
     Args:
@@ -196,30 +265,30 @@ def build_targets(frames: Sequence[CameraFrame], search: float, sigmas: Sequence
       orientation_bins: orientation channels of the maps (1: orientation ignored).
       use_intensity: also use LiDAR intensity edges.
       seed: for the subsampling of edge points.
+      scene: ``prepare_scene`` of these frames with the same search, sigmas, orientation_bins and
+        use_intensity (their extrinsics may differ), so that only the extrinsic-dependent part is
+        computed here; None: prepared here.
     Returns: CameraTargets.
-    Raises: ValueError naming the frame and field for bad shapes or NaN / inf input.
+    Raises: ValueError naming the frame and field for bad shapes or NaN / inf input, or for a
+      scene of other frames or settings.
     """
-    if not frames:
-        raise ValueError("no frames given")
-    for index, frame in enumerate(frames):
-        check_frame(frame, index)
-    sizes = {np.asarray(frame.image).shape[:2] for frame in frames}
-    if len(sizes) != 1:
-        raise ValueError(f"all frames of a camera must share one image size, got {sorted(sizes)}")
-    (height, width), = sizes
-    # One camera: the first frame's focal length turns angles into pixels for all (one map size).
-    K0 = np.asarray(frames[0].intrinsics, np.float64)
-    focal = float(np.sqrt(K0[0, 0] * K0[1, 1]))
-    edges = [lidar_edges(frame.points, use_intensity=use_intensity) for frame in frames]
-    steps = [e.angular_step for e in edges if np.isfinite(e.angular_step)]
-    step = float(np.median(steps)) if steps else float("nan")
-    sigmas = default_sigmas(search, step, focal) if sigmas is None else tuple(float(s) for s in sigmas)
+    if scene is None:
+        scene = prepare_scene(frames, search, sigmas, orientation_bins, use_intensity)
+    else:
+        size = _check_frames(frames)
+        asked = (float(search), None if sigmas is None else tuple(float(s) for s in sigmas), int(orientation_bins),
+                 bool(use_intensity))
+        if len(scene.lidar) != len(frames) or scene.image_size != size or scene.settings != asked:
+            raise ValueError(f"the scene was prepared for {len(scene.lidar)} frames of {scene.image_size} with "
+                             f"{scene.settings}, not {len(frames)} frames of {size} with {asked}")
+    sigmas = scene.sigmas
     # A point may enter the view when turned by up to the search box's diagonal, and its attraction
     # reaches a few coarse decay lengths further.
     margin = float(np.sqrt(3.0) * search + 2.0 * sigmas[0])
     rng = np.random.default_rng(seed)
     # Contours placed to within two of the finest decay lengths count in full.
-    per_frame = [frame_edge_points(frame, e, margin, 2.0 * sigmas[-1], max_points, rng) for frame, e in zip(frames, edges)]
+    per_frame = [frame_edge_points(frame, e, margin, 2.0 * sigmas[-1], max_points, rng)
+                 for frame, e in zip(frames, scene.lidar)]
     count = max_points
     points = np.zeros((len(frames), count, 3), np.float32)
     normals = np.zeros((len(frames), count, 3), np.float32)
@@ -229,21 +298,8 @@ def build_targets(frames: Sequence[CameraFrame], search: float, sigmas: Sequence
         points[f, :len(p)], normals[f, :len(p)], spans[f, :len(p)], weights[f, :len(p)] = p, n, g, w
         # Padding sits on the optical axis with weight 0, well in front of the camera.
         points[f, len(p):] = (0.0, 0.0, 10.0)
-    maps = [[] for _ in sigmas]
-    scales = [None] * len(sigmas)
-    # Blur away image detail finer than the scan can resolve (half its angular step).
-    smoothing = max(1.0, 0.5 * step * focal) if np.isfinite(step) else 1.0
-    for frame in frames:
-        K = np.asarray(frame.intrinsics, np.float64)
-        edges = image_edges(undistort_image(np.asarray(frame.image), K, frame.distortion), smoothing)
-        channels = orientation_channels(edges, orientation_bins)
-        for s, sigma in enumerate(sigmas):
-            attraction = attraction_map(channels, sigma * focal)
-            maps[s].append(attraction.values)
-            scales[s] = attraction.scale
     intrinsics = np.stack([np.asarray(frame.intrinsics, np.float32) for frame in frames])
     edge_points = EdgePoints(points=jnp.asarray(points), normals=jnp.asarray(normals), spans=jnp.asarray(spans),
                              weights=jnp.asarray(weights), intrinsics=jnp.asarray(intrinsics))
-    return CameraTargets(edges=edge_points, maps=tuple(jnp.asarray(np.stack(m)) for m in maps),
-                         map_scales=tuple(float(s) for s in scales), sigmas=tuple(float(s) for s in sigmas),
-                         image_size=(int(height), int(width)))
+    return CameraTargets(edges=edge_points, maps=scene.maps, map_scales=scene.map_scales, sigmas=scene.sigmas,
+                         image_size=scene.image_size)
