@@ -113,8 +113,8 @@ def run(args: argparse.Namespace) -> int:
                 reports[name] = {"verdict": "failed", "reasons": [str(error)], "frames": 0}
                 print(f"{name}: failed: {error}", file=sys.stderr)
                 continue
-            bar = tqdm(total=1 + args.restarts + (2 if len(records) > 1 else 0) + (args.trials if args.self_test else 0),
-                       desc=name, unit="calibration", disable=not progress, dynamic_ncols=True)
+            calibrations = 1 + args.restarts + (2 if len(data.records) > 1 else 0) + (args.trials if args.self_test else 0)
+            bar = tqdm(total=calibrations, desc=name, unit="calibration", disable=not progress, dynamic_ncols=True)
             result = calibrate_camera(data, method, mesh)
             bar.update()
             answer = result.correction
