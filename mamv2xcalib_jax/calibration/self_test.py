@@ -28,19 +28,14 @@ def rotation_angle_deg(R: np.ndarray) -> np.ndarray:
         return np.rad2deg(np.asarray(rotation_angle(jnp.asarray(R, jnp.float64)), np.float64))
 
 
-def _nearest_rotation(R: np.ndarray) -> np.ndarray:
-    """The rotation nearest to each [..., 3, 3] (SVD), so float32 inputs become exact float64 rotations."""
-    U, _, Vt = np.linalg.svd(np.asarray(R, np.float64))
-    return U @ Vt
-
-
 def draw_start_rotations(max_deg: float, trials: int, seed: int = 0) -> np.ndarray:
     """Known perturbations of the self-test: Euler angles (rx, ry, rz) each uniform in
     [-max_deg, max_deg] (R = Rz Ry Rx, the training convention). Returns [trials, 3, 3] float64."""
     if max_deg <= 0 or trials < 1:
         raise ValueError(f"the self-test needs max_deg > 0 and trials >= 1, got {max_deg} and {trials}")
     angles = np.random.default_rng([seed, 0x5E1F]).uniform(-max_deg, max_deg, (trials, 3))
-    return _nearest_rotation(np.asarray(euler_xyz_to_matrix(np.deg2rad(angles).astype(np.float32))))
+    with jax.enable_x64(True):
+        return np.asarray(euler_xyz_to_matrix(jnp.asarray(np.deg2rad(angles), jnp.float64)), np.float64)
 
 
 def error_summary(errors_deg: np.ndarray) -> dict:
