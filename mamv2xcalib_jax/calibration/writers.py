@@ -83,6 +83,11 @@ def _checked_transform(T, what: str) -> np.ndarray:
     return T
 
 
+def _correction(nominal: np.ndarray, corrected: np.ndarray) -> np.ndarray:
+    """D = T_corrected inv(T_nominal), the left-multiplied correction of CONVENTIONS. [4, 4] float64."""
+    return corrected @ np.linalg.inv(nominal)
+
+
 # ---- editing numbers in place -----------------------------------------------------------------
 
 _DECODER = json.JSONDecoder()
@@ -194,7 +199,7 @@ def _ours_json(text, path, camera, nominal, corrected):
 
 
 def _v2x_seq(text, path, camera, nominal, corrected):
-    camera_link = corrected @ np.linalg.inv(nominal) @ read_dair_rigid(path)
+    camera_link = _correction(nominal, corrected) @ read_dair_rigid(path)
     text = _edit_json_matrix(text, ["rotation"], camera_link[:3, :3], path)
     return _edit_json_matrix(text, ["translation"], camera_link[:3, 3], path)
 
@@ -202,7 +207,7 @@ def _v2x_seq(text, path, camera, nominal, corrected):
 def _tumtraf(text, path, camera, nominal, corrected):
     keys = ["openlabel", "coordinate_systems", camera, "pose_wrt_parent", "matrix4x4"]
     pose = as_matrix(get_key(load_json(path), keys, path), [(4, 4)], ".".join(keys), path)
-    return _edit_json_matrix(text, keys, corrected @ np.linalg.inv(nominal) @ pose, path)
+    return _edit_json_matrix(text, keys, _correction(nominal, corrected) @ pose, path)
 
 
 def _tumtraf_devkit(text, path, camera, nominal, corrected):
@@ -210,7 +215,7 @@ def _tumtraf_devkit(text, path, camera, nominal, corrected):
     P = as_matrix(get_key(load_json(path), [key], path), [(3, 4)], key, path)
     K, R, centre = cv2.decomposeProjectionMatrix(P)[:3]
     centre = centre[:3, 0] / centre[3, 0]
-    pose = corrected @ np.linalg.inv(nominal) @ rigid_transform(R, -R @ centre)
+    pose = _correction(nominal, corrected) @ rigid_transform(R, -R @ centre)
     return _edit_json_matrix(text, [key], K @ pose[:3], path)
 
 
@@ -316,8 +321,8 @@ def correction_parameters(nominal_lidar_to_camera, corrected_lidar_to_camera) ->
     Args: both [4, 4] rigid. Returns: {"matrix" [3][3], "translation_m" [3], "quaternion_wxyz" [4],
     "axis" [3] or None, "angle_deg", "rotation_vector_deg" [3], "roll_pitch_yaw_deg" [3]}, float64.
     """
-    D = (_checked_transform(corrected_lidar_to_camera, "corrected_lidar_to_camera")
-         @ np.linalg.inv(_checked_transform(nominal_lidar_to_camera, "nominal_lidar_to_camera")))
+    corrected = _checked_transform(corrected_lidar_to_camera, "corrected_lidar_to_camera")
+    D = _correction(_checked_transform(nominal_lidar_to_camera, "nominal_lidar_to_camera"), corrected)
     with jax.enable_x64(True):
         C = jnp.asarray(D[:3, :3], jnp.float64)
         q = np.asarray(matrix_to_quaternion(C), np.float64)
