@@ -40,7 +40,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mamv2xcalib_jax.geometry import matrix_to_quaternion, matrix_to_roll_pitch_yaw
+from mamv2xcalib_jax.geometry import matrix_to_axis_angle, matrix_to_quaternion, matrix_to_roll_pitch_yaw
 from mamv2xcalib_jax.readers import CalibrationSource, FrameRecord, read_image, read_point_cloud, undistort_image
 from mamv2xcalib_jax.readers.calibration import (
     as_matrix,
@@ -326,17 +326,17 @@ def correction_parameters(nominal_lidar_to_camera, corrected_lidar_to_camera) ->
     with jax.enable_x64(True):
         C = jnp.asarray(D[:3, :3], jnp.float64)
         q = np.asarray(matrix_to_quaternion(C), np.float64)
+        rotation_vector = np.rad2deg(np.asarray(matrix_to_axis_angle(C), np.float64))
         roll_pitch_yaw = np.rad2deg(np.asarray(matrix_to_roll_pitch_yaw(C), np.float64))
-    sine = np.linalg.norm(q[1:])
-    angle = np.rad2deg(2.0 * np.arctan2(sine, q[0]))  # exact near 0, unlike the trace's arccos
-    axis = q[1:] / sine if angle > _NO_AXIS_BELOW_DEG else None
+    angle = np.linalg.norm(rotation_vector)  # from the quaternion: exact near 0, unlike the trace's arccos
+    axis = rotation_vector / angle if angle > _NO_AXIS_BELOW_DEG else None
     return {
         "matrix": D[:3, :3].tolist(),
         "translation_m": D[:3, 3].tolist(),
         "quaternion_wxyz": q.tolist(),
         "axis": None if axis is None else axis.tolist(),
         "angle_deg": float(angle),
-        "rotation_vector_deg": (np.zeros(3) if axis is None else axis * angle).tolist(),
+        "rotation_vector_deg": (np.zeros(3) if axis is None else rotation_vector).tolist(),
         "roll_pitch_yaw_deg": roll_pitch_yaw.tolist(),
     }
 

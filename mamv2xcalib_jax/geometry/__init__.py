@@ -17,7 +17,9 @@ from mamv2xcalib_jax.geometry.projection import (
     scale_intrinsics,
 )
 from mamv2xcalib_jax.geometry.rotations import (
+    axis_angle_to_matrix,
     euler_xyz_to_matrix,
+    matrix_to_axis_angle,
     matrix_to_euler_xyz,
     matrix_to_quaternion,
     matrix_to_roll_pitch_yaw,
@@ -49,6 +51,7 @@ from mamv2xcalib_jax.geometry.wahba import (
 
 __all__ = [
     "attitude_profile",
+    "axis_angle_to_matrix",
     "cell_centres",
     "compose_transforms",
     "davenport_matrix",
@@ -59,6 +62,7 @@ __all__ = [
     "in_view",
     "invert_transform",
     "make_transform",
+    "matrix_to_axis_angle",
     "matrix_to_euler_xyz",
     "matrix_to_quaternion",
     "matrix_to_roll_pitch_yaw",
