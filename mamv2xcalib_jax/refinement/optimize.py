@@ -124,6 +124,10 @@ def score_candidates(rotvecs: jax.Array, edges: EdgePoints, maps: jax.Array, map
     return jax.lax.map(score, rotvecs, batch_size=batch)
 
 
+# The scores before and after (per frame), compiled once per shape like the search and the ascent.
+_camera_score = jax.jit(camera_score)
+
+
 @functools.partial(jax.jit, static_argnames=("steps",))
 def ascend(rotvecs: jax.Array, edges: EdgePoints, maps: jax.Array, map_scale: float, step_size: float,
            bound: float, steps: int) -> jax.Array:
@@ -240,9 +244,9 @@ def refine_rotation(frames: Sequence[CameraFrame], config: RefineConfig = Refine
     outcome = refine_targets(targets, config)
     correction = np.asarray(axis_angle_to_matrix(jnp.asarray(outcome.rotvec, jnp.float32)), np.float64)
     identity = jnp.eye(3, dtype=jnp.float32)
-    before, frames_before = camera_score(identity, targets.edges, targets.maps[-1], targets.map_scales[-1])
-    after, frames_after = camera_score(jnp.asarray(correction, jnp.float32), targets.edges, targets.maps[-1],
-                                       targets.map_scales[-1])
+    before, frames_before = _camera_score(identity, targets.edges, targets.maps[-1], targets.map_scales[-1])
+    after, frames_after = _camera_score(jnp.asarray(correction, jnp.float32), targets.edges, targets.maps[-1],
+                                        targets.map_scales[-1])
     refined = np.stack([corrected_extrinsic(correction, frame.lidar_to_camera) for frame in frames])
     return RefinementResult(correction=correction, lidar_to_camera=refined, score_before=float(before),
                             score_after=float(after), runner_up_score=outcome.runner_up,
