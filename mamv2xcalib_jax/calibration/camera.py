@@ -24,7 +24,9 @@ from mamv2xcalib_jax.experiment import ExperimentConfig
 from mamv2xcalib_jax.inference import CascadeStage
 from mamv2xcalib_jax.pipeline.loader import BatchLoader
 from mamv2xcalib_jax.readers import DataError, FrameRecord
-from mamv2xcalib_jax.refinement import CameraFrame, RefineConfig, RefinementResult, frame_from_record, refine_rotation
+from mamv2xcalib_jax.readers.calibration import corrected_extrinsic
+from mamv2xcalib_jax.refinement import (CameraFrame, CameraScene, RefineConfig, RefinementResult, frame_from_record,
+                                        prepare_refinement, refine_rotation)
 
 log = logging.getLogger(__name__)
 
@@ -51,13 +53,16 @@ class Method:
 class CameraData:
     """One camera's usable frames, read once: ``records``, the network's host ``batches`` (with a
     placeholder rotation) and the refinement's ``frames``; ``skipped`` (frame id, reason) for every
-    frame that could not be read."""
+    frame that could not be read. ``scenes``: the refinement's extrinsic-independent preprocessing
+    of ``frames`` per RefineConfig, made by the first calibration that needs it and reused by the
+    others (restarts, self-test trials)."""
 
     name: str
     records: list[FrameRecord]
     batches: list[dict]
     frames: list[CameraFrame]
     skipped: list[tuple[str, str]]
+    scenes: dict[RefineConfig, CameraScene] = dataclasses.field(default_factory=dict, repr=False)
 
 
 @dataclasses.dataclass
@@ -88,6 +93,22 @@ def load_camera(name: str, records: Sequence[FrameRecord], config: ExperimentCon
                 raise
             skipped.append((record.frame_id, str(error)))
             log.warning("camera %s: frame %s skipped: %s", name, record.frame_id, error)
+    return _with_batches(name, usable, frames, skipped, config, method, mesh, strict, progress)
+
+
+def camera_halves(data: CameraData, config: ExperimentConfig | None, method: Method, mesh: Mesh | None,
+                  strict: bool = False) -> tuple[CameraData, CameraData]:
+    """The even and the odd frames of a loaded camera (the halves check). The refinement's frames
+    are sliced from ``data``, not read again; only the cascade's batches are rebuilt, as they group
+    the half's records."""
+    return tuple(_with_batches(data.name, data.records[i::2], data.frames[i::2], [], config, method, mesh, strict)
+                 for i in (0, 1))
+
+
+def _with_batches(name: str, usable: list[FrameRecord], frames: list[CameraFrame], skipped: list[tuple[str, str]],
+                  config: ExperimentConfig | None, method: Method, mesh: Mesh | None, strict: bool,
+                  progress: bool = False) -> CameraData:
+    """The CameraData of ``usable`` records (and their refinement ``frames``) with the cascade's batches."""
     batches = []
     if method.stages and usable:
         # Calibration uses every frame it is given: no distance bound, no stored perturbations.
@@ -102,12 +123,6 @@ def load_camera(name: str, records: Sequence[FrameRecord], config: ExperimentCon
     return CameraData(name, usable, batches, frames, skipped)
 
 
-def _start_extrinsic(T: np.ndarray, start: np.ndarray) -> np.ndarray:
-    rotation = np.eye(4)
-    rotation[:3, :3] = start
-    return rotation @ np.asarray(T, np.float64)
-
-
 def calibrate_camera(data: CameraData, method: Method, mesh: Mesh | None, start: np.ndarray | None = None,
                      progress: bool = False) -> CameraResult:
     """Calibrate one camera from the start rotation ``start`` [3, 3] (default: the identity)."""
@@ -119,8 +134,10 @@ def calibrate_camera(data: CameraData, method: Method, mesh: Mesh | None, start:
         correction = network.correction
     if method.refine is not None:
         initial = correction @ start
-        frames = [frame._replace(lidar_to_camera=_start_extrinsic(frame.lidar_to_camera, initial))
+        frames = [frame._replace(lidar_to_camera=corrected_extrinsic(initial, frame.lidar_to_camera))
                   for frame in data.frames]
-        refinement = refine_rotation(frames, method.refine)
+        if method.refine not in data.scenes:
+            data.scenes[method.refine] = prepare_refinement(data.frames, method.refine)
+        refinement = refine_rotation(frames, method.refine, data.scenes[method.refine])
         correction = refinement.correction @ correction
     return CameraResult(correction, network, refinement, time.perf_counter() - began)

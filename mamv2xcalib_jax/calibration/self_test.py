@@ -12,25 +12,20 @@ from __future__ import annotations
 import dataclasses
 from typing import Callable
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 
-from mamv2xcalib_jax.geometry import euler_xyz_to_matrix
+from mamv2xcalib_jax.geometry import euler_xyz_to_matrix, rotation_angle
 
 THRESHOLDS_DEG = (0.5, 1.0, 2.0)
 
 
 def rotation_angle_deg(R: np.ndarray) -> np.ndarray:
-    """Geodesic angle in degrees of rotation matrices, accurate near 0 and 180 deg (atan2 of the
-    skew and symmetric parts, not arccos of the trace). R: [..., 3, 3] -> [...] float64."""
-    R = np.asarray(R, np.float64)
-    skew = np.stack([R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]], -1)
-    return np.rad2deg(np.arctan2(np.linalg.norm(skew, axis=-1) / 2.0, (np.trace(R, axis1=-2, axis2=-1) - 1.0) / 2.0))
-
-
-def _nearest_rotation(R: np.ndarray) -> np.ndarray:
-    """The rotation nearest to each [..., 3, 3] (SVD), so float32 inputs become exact float64 rotations."""
-    U, _, Vt = np.linalg.svd(np.asarray(R, np.float64))
-    return U @ Vt
+    """Geodesic angle in degrees of rotation matrices: ``geometry.rotation_angle`` (accurate near 0
+    and 180 deg) in float64, for NumPy callers. R: [..., 3, 3] -> [...] float64."""
+    with jax.enable_x64(True):
+        return np.rad2deg(np.asarray(rotation_angle(jnp.asarray(R, jnp.float64)), np.float64))
 
 
 def draw_start_rotations(max_deg: float, trials: int, seed: int = 0) -> np.ndarray:
@@ -39,7 +34,8 @@ def draw_start_rotations(max_deg: float, trials: int, seed: int = 0) -> np.ndarr
     if max_deg <= 0 or trials < 1:
         raise ValueError(f"the self-test needs max_deg > 0 and trials >= 1, got {max_deg} and {trials}")
     angles = np.random.default_rng([seed, 0x5E1F]).uniform(-max_deg, max_deg, (trials, 3))
-    return _nearest_rotation(np.asarray(euler_xyz_to_matrix(np.deg2rad(angles).astype(np.float32))))
+    with jax.enable_x64(True):
+        return np.asarray(euler_xyz_to_matrix(jnp.asarray(np.deg2rad(angles), jnp.float64)), np.float64)
 
 
 def error_summary(errors_deg: np.ndarray) -> dict:

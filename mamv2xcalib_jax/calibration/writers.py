@@ -40,7 +40,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mamv2xcalib_jax.geometry import matrix_to_quaternion, matrix_to_roll_pitch_yaw
+from mamv2xcalib_jax.geometry import matrix_to_axis_angle, matrix_to_quaternion, matrix_to_roll_pitch_yaw
 from mamv2xcalib_jax.readers import CalibrationSource, FrameRecord, read_image, read_point_cloud, undistort_image
 from mamv2xcalib_jax.readers.calibration import (
     as_matrix,
@@ -81,6 +81,11 @@ def _checked_transform(T, what: str) -> np.ndarray:
     if np.abs(R @ R.T - np.eye(3)).max() > 1e-3 or np.linalg.det(R) < 0 or np.abs(T[3] - [0, 0, 0, 1]).max() > 1e-9:
         raise ValueError(f"{what} is not a rigid transform (rotation not orthonormal, or last row not 0 0 0 1)")
     return T
+
+
+def _correction(nominal: np.ndarray, corrected: np.ndarray) -> np.ndarray:
+    """D = T_corrected inv(T_nominal), the left-multiplied correction of CONVENTIONS. [4, 4] float64."""
+    return corrected @ np.linalg.inv(nominal)
 
 
 # ---- editing numbers in place -----------------------------------------------------------------
@@ -194,7 +199,7 @@ def _ours_json(text, path, camera, nominal, corrected):
 
 
 def _v2x_seq(text, path, camera, nominal, corrected):
-    camera_link = corrected @ np.linalg.inv(nominal) @ read_dair_rigid(path)
+    camera_link = _correction(nominal, corrected) @ read_dair_rigid(path)
     text = _edit_json_matrix(text, ["rotation"], camera_link[:3, :3], path)
     return _edit_json_matrix(text, ["translation"], camera_link[:3, 3], path)
 
@@ -202,7 +207,7 @@ def _v2x_seq(text, path, camera, nominal, corrected):
 def _tumtraf(text, path, camera, nominal, corrected):
     keys = ["openlabel", "coordinate_systems", camera, "pose_wrt_parent", "matrix4x4"]
     pose = as_matrix(get_key(load_json(path), keys, path), [(4, 4)], ".".join(keys), path)
-    return _edit_json_matrix(text, keys, corrected @ np.linalg.inv(nominal) @ pose, path)
+    return _edit_json_matrix(text, keys, _correction(nominal, corrected) @ pose, path)
 
 
 def _tumtraf_devkit(text, path, camera, nominal, corrected):
@@ -210,7 +215,7 @@ def _tumtraf_devkit(text, path, camera, nominal, corrected):
     P = as_matrix(get_key(load_json(path), [key], path), [(3, 4)], key, path)
     K, R, centre = cv2.decomposeProjectionMatrix(P)[:3]
     centre = centre[:3, 0] / centre[3, 0]
-    pose = corrected @ np.linalg.inv(nominal) @ rigid_transform(R, -R @ centre)
+    pose = _correction(nominal, corrected) @ rigid_transform(R, -R @ centre)
     return _edit_json_matrix(text, [key], K @ pose[:3], path)
 
 
@@ -316,22 +321,22 @@ def correction_parameters(nominal_lidar_to_camera, corrected_lidar_to_camera) ->
     Args: both [4, 4] rigid. Returns: {"matrix" [3][3], "translation_m" [3], "quaternion_wxyz" [4],
     "axis" [3] or None, "angle_deg", "rotation_vector_deg" [3], "roll_pitch_yaw_deg" [3]}, float64.
     """
-    D = (_checked_transform(corrected_lidar_to_camera, "corrected_lidar_to_camera")
-         @ np.linalg.inv(_checked_transform(nominal_lidar_to_camera, "nominal_lidar_to_camera")))
+    corrected = _checked_transform(corrected_lidar_to_camera, "corrected_lidar_to_camera")
+    D = _correction(_checked_transform(nominal_lidar_to_camera, "nominal_lidar_to_camera"), corrected)
     with jax.enable_x64(True):
         C = jnp.asarray(D[:3, :3], jnp.float64)
         q = np.asarray(matrix_to_quaternion(C), np.float64)
+        rotation_vector = np.rad2deg(np.asarray(matrix_to_axis_angle(C), np.float64))
         roll_pitch_yaw = np.rad2deg(np.asarray(matrix_to_roll_pitch_yaw(C), np.float64))
-    sine = np.linalg.norm(q[1:])
-    angle = np.rad2deg(2.0 * np.arctan2(sine, q[0]))  # exact near 0, unlike the trace's arccos
-    axis = q[1:] / sine if angle > _NO_AXIS_BELOW_DEG else None
+    angle = np.linalg.norm(rotation_vector)  # from the quaternion: exact near 0, unlike the trace's arccos
+    axis = rotation_vector / angle if angle > _NO_AXIS_BELOW_DEG else None
     return {
         "matrix": D[:3, :3].tolist(),
         "translation_m": D[:3, 3].tolist(),
         "quaternion_wxyz": q.tolist(),
         "axis": None if axis is None else axis.tolist(),
         "angle_deg": float(angle),
-        "rotation_vector_deg": (np.zeros(3) if axis is None else axis * angle).tolist(),
+        "rotation_vector_deg": (np.zeros(3) if axis is None else rotation_vector).tolist(),
         "roll_pitch_yaw_deg": roll_pitch_yaw.tolist(),
     }
 

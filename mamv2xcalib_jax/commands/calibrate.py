@@ -71,7 +71,7 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
     from tqdm import tqdm
 
-    from mamv2xcalib_jax.calibration.camera import Method, calibrate_camera, load_camera
+    from mamv2xcalib_jax.calibration.camera import Method, calibrate_camera, camera_halves, load_camera
     from mamv2xcalib_jax.calibration.confidence import EXIT_CODES, verdict, worst_verdict
     from mamv2xcalib_jax.calibration.report import camera_confidence, format_summary, write_camera
     from mamv2xcalib_jax.calibration.writers import write_result_file
@@ -113,8 +113,8 @@ def run(args: argparse.Namespace) -> int:
                 reports[name] = {"verdict": "failed", "reasons": [str(error)], "frames": 0}
                 print(f"{name}: failed: {error}", file=sys.stderr)
                 continue
-            bar = tqdm(total=1 + args.restarts + (2 if len(records) > 1 else 0) + (args.trials if args.self_test else 0),
-                       desc=name, unit="calibration", disable=not progress, dynamic_ncols=True)
+            calibrations = 1 + args.restarts + (2 if len(data.records) > 1 else 0) + (args.trials if args.self_test else 0)
+            bar = tqdm(total=calibrations, desc=name, unit="calibration", disable=not progress, dynamic_ncols=True)
             result = calibrate_camera(data, method, mesh)
             bar.update()
             answer = result.correction
@@ -125,8 +125,7 @@ def run(args: argparse.Namespace) -> int:
             halves = None
             if len(data.records) > 1:
                 halves = []
-                for half in (data.records[0::2], data.records[1::2]):
-                    part = load_camera(name, half, config, method, mesh, strict=args.strict)
+                for part in camera_halves(data, config, method, mesh, strict=args.strict):
                     halves.append(calibrate_camera(part, method, mesh).correction)
                     bar.update()
             checks = {
