@@ -14,7 +14,7 @@ from mamv2xcalib_jax.models.config import MambaConfig
 from mamv2xcalib_jax.models.encoders import resize_align_corners
 from mamv2xcalib_jax.models.layers import drop_path
 from mamv2xcalib_jax.models.mamba import BiMambaMixer
-from mamv2xcalib_jax.models.update import UpdateCell, update_loop
+from mamv2xcalib_jax.models.update import UpdateBlock
 
 
 def _mixer_outputs(zero_branch: str | None, position: int):
@@ -44,23 +44,24 @@ def test_backward_branch_depends_only_on_the_future_and_forward_only_on_the_past
 
 
 def test_update_loop_outputs_the_cumulative_flow_of_each_step():
-    dims = dict(motion_dims=(8, 8, 8, 8, 8), hidden_dim=8, flow_head_dim=8, corr_mode="pyramid",
+    dims = dict(motion_dims=(8, 8, 8, 8, 8), hidden_dim=8, context_dim=8, flow_head_dim=8, corr_mode="pyramid",
                 corr_levels=2, corr_radius=2)
     keys = jax.random.split(jax.random.key(0), 4)
     fmap1, fmap2 = (jax.random.normal(k, (1, 4, 8, 6)) for k in keys[:2])
     pyramid = correlation.correlation_pyramid(fmap1, fmap2, 2)
     net, context = jnp.tanh(jax.random.normal(keys[2], (1, 4, 8, 8))), jax.random.normal(keys[3], (1, 4, 8, 8))
     coords0 = correlation.coords_grid(1, 4, 8)
-    loop = update_loop(**dims, iters=3, unroll=False)
-    variables = jax.jit(loop.init)(jax.random.key(5), (net, coords0), context, coords0, pyramid)
-    _, (flows, hidden) = jax.jit(loop.apply)(variables, (net, coords0), context, coords0, pyramid)
+    loop = UpdateBlock(**dims, iters=3, unroll=False)
+    variables = jax.jit(loop.init)(jax.random.key(5), net, coords0, context, pyramid)
+    _, (flows, hidden) = jax.jit(loop.apply)(variables, net, coords0, context, pyramid)
     assert flows.shape == (3, 1, 4, 8, 2) and hidden.shape == (3, 1, 4, 8, 8)
-    cell = jax.jit(UpdateCell(**dims).apply)
+    terms = loop.apply(variables, context, method=lambda block, c: block.gru.fixed_input_terms(c))
+    step = jax.jit(lambda carry: loop.apply(variables, carry, terms, coords0, pyramid, method=UpdateBlock.step))
     carry = (net, coords0)
-    for step in range(3):  # the same cell stepped by hand
-        carry, _ = cell(variables, carry, context, coords0, pyramid)
-        np.testing.assert_allclose(flows[step], carry[1] - coords0, rtol=1e-5, atol=1e-6)
-        np.testing.assert_allclose(hidden[step], carry[0], rtol=1e-5, atol=1e-6)
+    for iteration in range(3):  # the same step taken by hand
+        carry, _ = step(carry)
+        np.testing.assert_allclose(flows[iteration], carry[1] - coords0, rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(hidden[iteration], carry[0], rtol=1e-5, atol=1e-6)
     assert np.abs(np.diff(flows, axis=0)).max() > 1e-4
 
 

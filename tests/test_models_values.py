@@ -220,10 +220,14 @@ def test_motion_encoder_matches_numpy():
 
 def test_sep_conv_gru_matches_numpy():
     rng = np.random.default_rng(6)
-    hidden = 5
+    hidden, fixed = 5, 4
     h, x = np.tanh(normal(rng, 2, 7, 9, hidden)), normal(rng, 2, 7, 9, 6)
-    gru = SepConvGRU(hidden)
-    params = random_variables(gru, 7, h, x)["params"]
+    gru = SepConvGRU(hidden, fixed, x.shape[-1])
+
+    def step(module, h_, x_):  # the fixed (context) share computed apart, as the update loop does
+        return module(h_, x_[..., fixed:], module.fixed_input_terms(x_[..., :fixed]))
+
+    params = random_variables(gru, 7, h, x, method=step)["params"]
     expected = h
     # Horizontal (1x5) then vertical (5x1); z, r from [h, x]; q from [r * h, x].
     for suffix, kernel in (("1", (1, 5)), ("2", (5, 1))):
@@ -234,7 +238,7 @@ def test_sep_conv_gru_matches_numpy():
         r = sigmoid(conv_layer(hx, params[f"convr{suffix}"]))
         q = np.tanh(conv_layer(np.concatenate([r * expected, x], -1), params[f"convq{suffix}"]))
         expected = (1 - z) * expected + z * q
-    got = run(gru, {"params": params}, h, x)
+    got = run(gru, {"params": params}, h, x, method=step)
     np.testing.assert_allclose(got, expected, **TOLERANCE)
 
 

@@ -25,7 +25,7 @@ from mamv2xcalib_jax.models.config import ModelConfig
 from mamv2xcalib_jax.models.encoders import ResNetFPN
 from mamv2xcalib_jax.models.heads import QuaternionHead, solver_correction
 from mamv2xcalib_jax.models.temporal import TemporalEncoder
-from mamv2xcalib_jax.models.update import ConfidenceHead, update_loop
+from mamv2xcalib_jax.models.update import ConfidenceHead, UpdateBlock
 
 
 class Stage1Output(NamedTuple):
@@ -59,8 +59,8 @@ class _FlowNetwork(nn.Module):
         else:
             corr_mode = "pyramid" if c.correlation == "materialised" else "on_demand"
         self.corr_mode = corr_mode
-        self.update_block = update_loop(
-            c.motion_dims, c.hidden_dim, c.flow_head_dim, corr_mode, c.corr_levels, c.corr_radius,
+        self.update_block = UpdateBlock(
+            c.motion_dims, c.hidden_dim, c.context_dim, c.flow_head_dim, corr_mode, c.corr_levels, c.corr_radius,
             c.iters(self.stage), c.gru_unroll,
         )
         if self.has_frame_head:
@@ -100,7 +100,7 @@ class _FlowNetwork(nn.Module):
             # LCCNet-style 3D volume: one level of matching costs around the initial projection,
             # computed once and given unchanged to every iteration.
             corr_source = correlation.on_demand_lookup(fmap1, fmap2, coords0, 1, c.corr_radius)
-        _, (flows, hidden) = self.update_block((net, coords0), context, coords0, corr_source)
+        _, (flows, hidden) = self.update_block(net, coords0, context, corr_source)
         return flows, hidden
 
     def rotations(self, flows: jax.Array, hidden: jax.Array, intrinsics: jax.Array | None) -> jax.Array:

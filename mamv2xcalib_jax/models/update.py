@@ -1,8 +1,9 @@
 """RAFT's basic update block and the iteration loop around it (NHWC, 1/8 resolution).
 
-The loop is one update cell run through ``nn.scan`` with its parameters broadcast, so it is
+The loop is one update step run through ``nn.scan`` with its parameters broadcast, so it is
 traced once for any number of iterations; each step restarts the gradient at the coordinates
-(``stop_gradient``) as RAFT does, and the scan returns every iteration's cumulative flow.
+(``stop_gradient``) as RAFT does, and the scan returns every iteration's cumulative flow. The
+context's share of the GRU convolutions is computed once, before the loop.
 """
 
 from __future__ import annotations
@@ -39,18 +40,66 @@ class MotionEncoder(nn.Module):
         return jnp.concatenate([motion, flow], axis=-1)
 
 
-class SepConvGRU(nn.Module):
-    """Separable ConvGRU: a 1x5 then a 5x1 GRU update. h [B,h,w,hidden], x [B,h,w,C] -> new h."""
+class _ConvWeights(nn.Module):
+    """The kernel [kh, kw, in, out] and bias [out] of one convolution, named as ``nn.Conv`` names them."""
 
-    hidden_dim: int = 128
+    kernel_size: tuple[int, int]
+    in_features: int
+    features: int
 
     @nn.compact
-    def __call__(self, h: jax.Array, x: jax.Array) -> jax.Array:
-        for suffix, kernel in (("1", (1, 5)), ("2", (5, 1))):
-            hx = jnp.concatenate([h, x], axis=-1)
-            z = nn.sigmoid(_conv(self.hidden_dim, kernel, f"convz{suffix}")(hx))
-            r = nn.sigmoid(_conv(self.hidden_dim, kernel, f"convr{suffix}")(hx))
-            q = jnp.tanh(_conv(self.hidden_dim, kernel, f"convq{suffix}")(jnp.concatenate([r * h, x], axis=-1)))
+    def __call__(self) -> tuple[jax.Array, jax.Array]:
+        kernel = self.param("kernel", torch_default_init, (*self.kernel_size, self.in_features, self.features))
+        return kernel, self.param("bias", nn.initializers.zeros, (self.features,))
+
+
+def _same_conv(x: jax.Array, kernel: jax.Array) -> jax.Array:
+    """Stride-1 'same' convolution of [B, h, w, C] with [kh, kw, C, O] (odd kh, kw) -> [B, h, w, O]."""
+    kh, kw = kernel.shape[:2]
+    padding = ((kh // 2, kh // 2), (kw // 2, kw // 2))
+    numbers = jax.lax.conv_dimension_numbers(x.shape, kernel.shape, ("NHWC", "HWIO", "NHWC"))
+    return conv_general_dilated(x, kernel, (1, 1), padding, dimension_numbers=numbers)
+
+
+class SepConvGRU(nn.Module):
+    """Separable ConvGRU: a 1x5 then a 5x1 GRU update of h [B,h,w,hidden] from x [B,h,w,input_dim].
+
+    The input is [fixed, varying]: its first ``fixed_dim`` channels (the context) are the same in
+    every iteration, so their share of the six convolutions (and the biases) is computed once by
+    :meth:`fixed_input_terms` and passed to each step; this is exact, the convolutions being
+    linear. The kernels are [k, input rows [h, fixed, varying], hidden], as in RAFT.
+    """
+
+    hidden_dim: int = 128
+    fixed_dim: int = 128
+    input_dim: int = 256
+
+    def setup(self) -> None:
+        rows = self.hidden_dim + self.input_dim
+        self.convz1, self.convr1, self.convq1 = (_ConvWeights((1, 5), rows, self.hidden_dim) for _ in range(3))
+        self.convz2, self.convr2, self.convq2 = (_ConvWeights((5, 1), rows, self.hidden_dim) for _ in range(3))
+
+    def _gates(self):
+        return ((self.convz1, self.convr1, self.convq1), (self.convz2, self.convr2, self.convq2))
+
+    def fixed_input_terms(self, fixed: jax.Array) -> tuple[jax.Array, ...]:
+        """fixed [B,h,w,fixed_dim] -> six [B,h,w,hidden] terms (z, r, q of each direction), biases included."""
+        rows = slice(self.hidden_dim, self.hidden_dim + self.fixed_dim)
+        return tuple(_same_conv(fixed, kernel[:, :, rows]) + bias
+                     for convs in self._gates() for kernel, bias in (conv() for conv in convs))
+
+    def __call__(self, h: jax.Array, varying: jax.Array, fixed_terms: tuple[jax.Array, ...]) -> jax.Array:
+        """h [B,h,w,hidden], varying [B,h,w,input_dim - fixed_dim], fixed_terms from
+        :meth:`fixed_input_terms` -> the new h."""
+        hidden, fixed = self.hidden_dim, self.fixed_dim
+        without_fixed = lambda kernel: jnp.concatenate([kernel[:, :, :hidden], kernel[:, :, hidden + fixed:]], 2)  # noqa: E731
+        for direction, convs in enumerate(self._gates()):
+            (kz, _), (kr, _), (kq, _) = (conv() for conv in convs)
+            tz, tr, tq = fixed_terms[3 * direction : 3 * direction + 3]
+            hx = jnp.concatenate([h, varying], axis=-1)
+            z = nn.sigmoid(_same_conv(hx, without_fixed(kz)) + tz)
+            r = nn.sigmoid(_same_conv(hx, without_fixed(kr)) + tr)
+            q = jnp.tanh(_same_conv(jnp.concatenate([r * h, varying], axis=-1), without_fixed(kq)) + tq)
             h = (1.0 - z) * h + z * q
         return h
 
@@ -78,24 +127,37 @@ class ConfidenceHead(nn.Module):
         return nn.sigmoid(_conv(1, (3, 3), "conv2")(nn.relu(_conv(self.hidden, (3, 3), "conv1")(x))))[..., 0]
 
 
-class UpdateCell(nn.Module):
-    """One refinement iteration (scanned). Carry (net [B,h,w,hidden], coords1 [B,h,w,2]).
+class UpdateBlock(nn.Module):
+    """The ``iters``-step refinement: RAFT's update cell (:meth:`step`) scanned with its parameters
+    broadcast, so it is traced once for any number of iterations.
 
-    ``corr_source`` is what the correlation mode needs: ``pyramid`` (list of volumes),
-    ``on_demand`` (fmap1, fmap2) or ``static`` (a fixed [B,h,w,C] cost volume).
-    Returns the new carry and (the cumulative flow coords1 - coords0 [B,h,w,2], the new hidden
-    state net [B,h,w,hidden]).
+    Call with ``(net [B,h,w,hidden], coords0 [B,h,w,2], context [B,h,w,context_dim],
+    corr_source)``; ``corr_source`` is what the correlation mode needs: ``pyramid`` (list of
+    volumes), ``on_demand`` (fmap1, fmap2) or ``static`` (a fixed [B,h,w,C] cost volume). Returns
+    ``((net, coords1), (flows, hidden))``: flows [iters, B, h, w, 2], each iteration's cumulative
+    flow, and hidden [iters, B, h, w, hidden], the GRU state it came from (for the solver's
+    confidence head). Each step restarts the gradient at the coordinates (``stop_gradient``) as
+    RAFT does. ``unroll`` None unrolls on the CPU backend (see ModelConfig.gru_unroll).
     """
 
     motion_dims: tuple[int, ...]
     hidden_dim: int
+    context_dim: int
     flow_head_dim: int
     corr_mode: Literal["pyramid", "on_demand", "static"]
     corr_levels: int
     corr_radius: int
+    iters: int
+    unroll: bool | None = None
 
-    @nn.compact
-    def __call__(self, carry, context: jax.Array, coords0: jax.Array, corr_source):
+    def setup(self) -> None:
+        self.motion_encoder = MotionEncoder(self.motion_dims)
+        self.gru = SepConvGRU(self.hidden_dim, self.context_dim, self.context_dim + self.motion_dims[-1])
+        self.flow_head = FlowHead(self.flow_head_dim)
+
+    def step(self, carry, context_terms: tuple[jax.Array, ...], coords0: jax.Array, corr_source):
+        """One iteration. carry (net, coords1 [B,h,w,2]); context_terms from
+        ``gru.fixed_input_terms(context)`` -> (new carry, (coords1 - coords0, net))."""
         net, coords1 = carry
         coords1 = jax.lax.stop_gradient(coords1)
         if self.corr_mode == "pyramid":
@@ -106,40 +168,19 @@ class UpdateCell(nn.Module):
             corr = corr_source
         self.sow("intermediates", "corr", corr)  # [B, h, w, C], kept only when "intermediates" is mutable
         flow = coords1 - coords0
-        motion = MotionEncoder(self.motion_dims, name="motion_encoder")(flow, corr)
-        net = SepConvGRU(self.hidden_dim, name="gru")(net, jnp.concatenate([context, motion], axis=-1))
-        coords1 = coords1 + FlowHead(self.flow_head_dim, name="flow_head")(net)
+        net = self.gru(net, self.motion_encoder(flow, corr), context_terms)
+        coords1 = coords1 + self.flow_head(net)
         return (net, coords1), (coords1 - coords0, net)
 
-
-def update_loop(
-    motion_dims: tuple[int, ...],
-    hidden_dim: int,
-    flow_head_dim: int,
-    corr_mode: Literal["pyramid", "on_demand", "static"],
-    corr_levels: int,
-    corr_radius: int,
-    iters: int,
-    unroll: bool | None,
-    name: str = "update_block",
-) -> nn.Module:
-    """The ``iters``-step refinement: an :class:`UpdateCell` scanned with broadcast parameters.
-
-    Call the result with ``((net, coords0), context, coords0, corr_source)``; it returns
-    ``((net, coords1), (flows, hidden))`` with flows [iters, B, h, w, 2], the cumulative flow of
-    each iteration, and hidden [iters, B, h, w, hidden_dim], the GRU state it came from (for the
-    solver's confidence head). ``unroll`` None unrolls on the CPU backend (see
-    ModelConfig.gru_unroll); the loop is traced once either way.
-    """
-    if unroll is None:
-        unroll = jax.default_backend() == "cpu"
-    scanned = nn.scan(
-        UpdateCell,
-        variable_broadcast="params",
-        variable_axes={"intermediates": 0},
-        split_rngs={"params": False},
-        in_axes=(nn.broadcast, nn.broadcast, nn.broadcast),
-        length=iters,
-        unroll=iters if unroll else 1,
-    )
-    return scanned(motion_dims, hidden_dim, flow_head_dim, corr_mode, corr_levels, corr_radius, name=name)
+    def __call__(self, net: jax.Array, coords0: jax.Array, context: jax.Array, corr_source):
+        unroll = jax.default_backend() == "cpu" if self.unroll is None else self.unroll
+        scanned = nn.scan(
+            UpdateBlock.step,
+            variable_broadcast="params",
+            variable_axes={"intermediates": 0},
+            split_rngs={"params": False},
+            in_axes=(nn.broadcast, nn.broadcast, nn.broadcast),
+            length=self.iters,
+            unroll=self.iters if unroll else 1,
+        )
+        return scanned(self, (net, coords0), self.gru.fixed_input_terms(context), coords0, corr_source)
