@@ -1,6 +1,6 @@
 """Time the whole network on this CPU: forward and train step, compile time, achieved GFLOP/s.
 
-Cases (batch 1, float32, jitted; compile timed apart from the runs; median of the runs after a
+Cases (batch 1 unless --batch, float32, jitted; compile timed apart from the runs; median of the runs after a
 warm-up call, each ended with ``block_until_ready``):
 - stage-1 forward and train step (forward, the project's iteration-weighted loss, backward,
   Adam with gradient clipping);
@@ -10,7 +10,7 @@ GFLOP/s is XLA's ``cost_analysis()["flops"]`` of the compiled function divided b
 time; a large float32 matmul reaches about 270 GFLOP/s on this machine.
 
 Run: ``.venv/bin/python experiments/bench_model.py [--presets cpu paper] [--stages 1 2]
-[--repeats 5] [--paper-repeats 2] [--set field=value ...]``. The release's numbers are
+[--repeats 5] [--paper-repeats 2] [--batch 1] [--set field=value ...]``. The release's numbers are
 ../shared/reference/performance.md's (same machine kind, 2 threads, batch 1).
 """
 
@@ -64,19 +64,19 @@ def measure(fn, args, repeats: int) -> dict:
     return {"compile_s": compile_s, "median_s": median, "gflops": flops / 1e9, "gflop_per_s": flops / 1e9 / median}
 
 
-def _batch(config, stage: int):
-    image, depth = example_inputs(config, stage, batch=1)
+def _batch(config, stage: int, batch: int):
+    image, depth = example_inputs(config, stage, batch=batch)
     keys = jax.random.split(jax.random.key(1), 3)
-    target = jax.random.normal(keys[2], (1, 4))
+    target = jax.random.normal(keys[2], (batch, 4))
     return (jax.random.normal(keys[0], image.shape), jax.random.uniform(keys[1], depth.shape),
             target / jnp.linalg.norm(target, axis=-1, keepdims=True))
 
 
-def cases(config, stage: int):
-    """Yield (name, jitted function, args) for the stage's forward and train step."""
+def cases(config, stage: int, batch: int = 1):
+    """Yield (name, jitted function, args) for the stage's forward and train step at ``batch``."""
     model = build_model(config, stage)
     variables = init_variables(config, stage, jax.random.key(0))
-    image, depth, target = _batch(config, stage)
+    image, depth, target = _batch(config, stage, batch)
     optimizer = optax.chain(optax.clip_by_global_norm(1.0), optax.adam(1e-4))
 
     forward = jax.jit(lambda v, i, d: model.apply(v, i, d, train=False))
@@ -117,17 +117,18 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=5, help="timed runs per case (cpu preset)")
     parser.add_argument("--paper-repeats", type=int, default=2, help="timed runs per case (paper preset)")
     parser.add_argument("--set", nargs="*", default=[], help="ModelConfig overrides for every preset")
+    parser.add_argument("--batch", type=int, default=1, help="samples per call (the release's figures are batch 1)")
     args = parser.parse_args()
-    print(f"jax {jax.__version__}, backend {jax.default_backend()}, batch 1, float32")
+    print(f"jax {jax.__version__}, backend {jax.default_backend()}, batch {args.batch}, float32")
     header = f"{'preset':<7} {'case':<36} {'compile s':>9} {'median s':>9} {'GFLOP':>8} {'GFLOP/s':>8} {'release s':>9}"
     print(header)
     for preset in args.presets:
         config = override(model_preset(preset), args.set)
         repeats = args.paper_repeats if preset == "paper" else args.repeats
         for stage in args.stages:
-            for name, fn, fn_args in cases(config, stage):
+            for name, fn, fn_args in cases(config, stage, args.batch):
                 r = measure(fn, fn_args, repeats)
-                release = RELEASE_S.get((preset, name))
+                release = RELEASE_S.get((preset, name)) if args.batch == 1 else None
                 print(f"{preset:<7} {name:<36} {r['compile_s']:>9.1f} {r['median_s']:>9.3f} {r['gflops']:>8.1f} "
                       f"{r['gflop_per_s']:>8.1f} {release if release else '':>9}", flush=True)
     print(f"(matmul ceiling ~{MATMUL_CEILING_GFLOPS:.0f} GFLOP/s)")

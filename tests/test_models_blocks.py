@@ -132,7 +132,7 @@ def _numpy_conv(x: np.ndarray, kernel: np.ndarray, strides, padding) -> np.ndarr
 
 @pytest.mark.parametrize("kernel_hw, strides, channels", [
     ((1, 1), (1, 1), 24), ((1, 1), (2, 2), 24), ((3, 3), (1, 1), 24), ((3, 3), (2, 2), 24),
-    ((1, 5), (1, 1), 32), ((5, 1), (1, 1), 32), ((7, 7), (1, 1), 2),
+    ((1, 5), (1, 1), 64), ((5, 1), (1, 1), 64), ((3, 3), (2, 2), 64), ((7, 7), (1, 1), 2),
 ])
 def test_conv_routes_match_a_brute_force_convolution_and_xla_gradients(kernel_hw, strides, channels):
     from mamv2xcalib_jax.models.layers import conv_general_dilated
@@ -146,7 +146,7 @@ def test_conv_routes_match_a_brute_force_convolution_and_xla_gradients(kernel_hw
     xla = lambda x_, k_: jax.lax.conv_general_dilated(x_, k_, strides, padding, dimension_numbers=numbers)  # noqa: E731
     np.testing.assert_allclose(jax.jit(ours)(x, kernel), _numpy_conv(np.asarray(x, np.float64),
                                np.asarray(kernel, np.float64), strides, padding), atol=2e-5)
-    takes_tap_route = kernel_hw != (1, 1) and channels >= 16
+    takes_tap_route = kernel_hw != (1, 1) and channels >= 64
     assert ("custom_vjp" in str(jax.make_jaxpr(ours)(x, kernel))) == takes_tap_route
     probe = jax.random.normal(jax.random.key(2), xla(x, kernel).shape)
     loss = lambda conv: lambda x_, k_: jnp.vdot(conv(x_, k_), probe)  # noqa: E731

@@ -28,8 +28,9 @@ def drop_path(module: nn.Module, x: jax.Array, rate: jax.Array, deterministic: b
 
 
 _NHWC_HWIO = ((0, 3, 1, 2), (3, 2, 0, 1), (0, 3, 1, 2))
-# Below this many input channels the per-tap matmuls of the weight gradient are too thin to win.
-_TAPS_MIN_CHANNELS = 16
+# Below this many input channels the per-tap matmuls are too thin: at the cpu preset (32-48
+# channels, batch 8) XLA's own weight gradient was as fast or faster.
+_TAPS_MIN_CHANNELS = 64
 
 
 def conv_general_dilated(lhs, rhs, window_strides, padding, lhs_dilation=None, rhs_dilation=None,
@@ -40,8 +41,8 @@ def conv_general_dilated(lhs, rhs, window_strides, padding, lhs_dilation=None, r
     float summation order:
     - a 1x1 kernel runs as a strided slice and a matmul (the conv op's forward + backward took
       2.6x the matmul's: 10.4 vs 4.0 ms, 32x64, 128 -> 256 channels);
-    - a larger kernel keeps XLA's convolution forward and input gradient, but its weight gradient
-      is a sum of one matmul per kernel tap (:func:`conv_with_tap_weight_gradient`): XLA:CPU's
+    - a larger kernel on at least 64 input channels keeps XLA's convolution forward and input
+      gradient, but its weight gradient is a sum of one matmul per kernel tap (:func:`conv_with_tap_weight_gradient`): XLA:CPU's
       own filter gradient took 4x as long on the update block's 5x1 GRU kernels.
     Other convolutions pass through unchanged.
     """
