@@ -7,7 +7,8 @@ warm-up call, each ended with ``block_until_ready``):
 - stage-2 forward (one sequence of T frames) and the frozen-phase train step (only the temporal
   encoder and head trainable, BatchNorm statistics frozen).
 GFLOP/s is XLA's ``cost_analysis()["flops"]`` of the compiled function divided by its median
-time; a large float32 matmul reaches about 270 GFLOP/s on this machine.
+time; a large float32 matmul reached about 270 GFLOP/s on the machine of the release's figures, and
+the script times one first (on 2026-12-17 this machine kind gave 122: compare ratios only there).
 
 Run: ``.venv/bin/python experiments/bench_model.py [--presets cpu paper] [--stages 1 2]
 [--repeats 5] [--paper-repeats 2] [--batch 1] [--set field=value ...]``. The release's numbers are
@@ -30,12 +31,13 @@ from mamv2xcalib_jax.models.config import model_preset
 from mamv2xcalib_jax.models.network import build_model, example_inputs, init_variables
 
 MATMUL_CEILING_GFLOPS = 270.0
-# (preset, case) -> the release's seconds on this machine kind (performance.md); the cpu preset is
-# smaller than the release's 128x256/6-iteration case, so its row is only a scale reference.
+# (preset, case) -> the release's seconds on this machine kind, 2 threads, batch 1: the
+# side-by-side run of performance.md where it has one, else its first table (a busier machine).
+# The cpu preset is smaller than any release case, so its rows have no release figure.
 RELEASE_S = {
-    ("paper", "stage-1 forward"): 1.35,
-    ("paper", "stage-1 train step"): 3.65,
-    ("paper", "stage-2 forward"): 7.2,
+    ("paper", "stage-1 forward"): 0.92,
+    ("paper", "stage-1 train step"): 2.68,
+    ("paper", "stage-2 forward"): 5.45,
     ("paper", "stage-2 train step (frozen phase)"): 56.0,
 }
 FROZEN_PHASE_TRAINABLE = ("temporal_encoder", "temporal_head")
@@ -110,6 +112,12 @@ def cases(config, stage: int, batch: int = 1):
     yield name, jax.jit(train_step), args
 
 
+def matmul_gflop_per_s(size: int = 2048, repeats: int = 5) -> float:
+    """This machine's float32 matmul rate (a [size, size] square), to tell a slow machine from slow code."""
+    a = jax.random.normal(jax.random.key(0), (size, size))
+    return 2 * size**3 / 1e9 / measure(jax.jit(lambda x: x @ x), (a,), repeats)["median_s"]
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--presets", nargs="+", default=["cpu", "paper"])
@@ -119,8 +127,11 @@ def main() -> None:
     parser.add_argument("--set", nargs="*", default=[], help="ModelConfig overrides for every preset")
     parser.add_argument("--batch", type=int, default=1, help="samples per call (the release's figures are batch 1)")
     args = parser.parse_args()
-    print(f"jax {jax.__version__}, backend {jax.default_backend()}, batch {args.batch}, float32")
-    header = f"{'preset':<7} {'case':<36} {'compile s':>9} {'median s':>9} {'GFLOP':>8} {'GFLOP/s':>8} {'release s':>9}"
+    print(f"jax {jax.__version__}, backend {jax.default_backend()}, batch {args.batch}, float32; "
+          f"a 2048^2 matmul runs at {matmul_gflop_per_s():.0f} GFLOP/s here (~{MATMUL_CEILING_GFLOPS:.0f} on the "
+          f"machine of the release's figures)")
+    header = (f"{'preset':<7} {'case':<36} {'compile s':>9} {'median s':>9} {'GFLOP':>8} {'GFLOP/s':>8} "
+              f"{'release s':>9} {'speed-up':>8}")
     print(header)
     for preset in args.presets:
         config = override(model_preset(preset), args.set)
@@ -129,9 +140,10 @@ def main() -> None:
             for name, fn, fn_args in cases(config, stage, args.batch):
                 r = measure(fn, fn_args, repeats)
                 release = RELEASE_S.get((preset, name)) if args.batch == 1 else None
+                ratio = f"{release / r['median_s']:.2f}x" if release else ""
                 print(f"{preset:<7} {name:<36} {r['compile_s']:>9.1f} {r['median_s']:>9.3f} {r['gflops']:>8.1f} "
-                      f"{r['gflop_per_s']:>8.1f} {release if release else '':>9}", flush=True)
-    print(f"(matmul ceiling ~{MATMUL_CEILING_GFLOPS:.0f} GFLOP/s)")
+                      f"{r['gflop_per_s']:>8.1f} {release if release else '':>9} {ratio:>8}", flush=True)
+    print("(the speed-up against the release is only meaningful where the matmul rate above is near the reference's)")
 
 
 if __name__ == "__main__":
