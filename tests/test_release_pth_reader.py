@@ -22,10 +22,16 @@ PTH_FORMAT = Path(__file__).resolve().parents[1].parent / "shared" / "parity" / 
 
 
 @pytest.fixture(scope="module")
-def expected():
+def pth_format() -> Path:
+    """The folder of torch-written files; the tests that read them skip where it is absent."""
     if not (PTH_FORMAT / "expected.npz").exists():
         pytest.skip(f"the torch-written test files are not at {PTH_FORMAT}")
-    with np.load(PTH_FORMAT / "expected.npz") as data:
+    return PTH_FORMAT
+
+
+@pytest.fixture(scope="module")
+def expected(pth_format):
+    with np.load(pth_format / "expected.npz") as data:
         return {key: data[key] for key in data}
 
 
@@ -51,8 +57,8 @@ def test_views_of_one_storage_are_independent_copies(expected):
     np.testing.assert_array_equal(state["view_of_base"], expected["view_of_base"])
 
 
-def test_training_checkpoint_keeps_its_other_entries():
-    checkpoint = read_checkpoint(PTH_FORMAT / "release_style_checkpoint.tar")
+def test_training_checkpoint_keeps_its_other_entries(pth_format):
+    checkpoint = read_checkpoint(pth_format / "release_style_checkpoint.tar")
     extras = checkpoint.extras
     assert sorted(extras) == ["config", "epoch", "optimizer", "train_loss", "val_loss"]
     assert isinstance(extras["config"], dict) and isinstance(extras["epoch"], int)
@@ -106,8 +112,8 @@ def test_a_live_payload_is_refused_before_it_runs(tmp_path):
     assert not target.exists()  # ... the reader does not
 
 
-def test_a_tensor_reaching_past_its_storage_is_refused(tmp_path):
-    with zipfile.ZipFile(PTH_FORMAT / "bare_state_dict.pth") as archive:
+def test_a_tensor_reaching_past_its_storage_is_refused(tmp_path, pth_format):
+    with zipfile.ZipFile(pth_format / "bare_state_dict.pth") as archive:
         pickled = archive.read("bare_state_dict/data.pkl")
         storages = {name.rsplit("/", 1)[1]: archive.read(name) for name in archive.namelist() if "/data/" in name}
     # conv.weight [4,3,3,3] has strides (27, 9, 3, 1) over 108 floats; stride 99 would read past them.
