@@ -6,35 +6,23 @@ and the forward + backward (gradients of a sum of squares with respect to the pa
 parameters and inputs), median of ``--repeats`` runs after a warm-up, inputs drawn at random at
 the preset's sizes.
 
-Run: ``.venv/bin/python experiments/profile_train_step.py [--preset paper] [--batch 1]
+Run (from the project root): ``.venv/bin/python -m experiments.profile_train_step [--preset paper] [--batch 1]
 [--repeats 3] [--set field=value ...]``. The numbers are in experiments/RESULTS.md ("Round 4").
 """
 
 from __future__ import annotations
 
 import argparse
-import statistics
-import time
 
 import jax
 import jax.numpy as jnp
 
+from experiments.bench_model import measure
 from mamv2xcalib_jax import correlation
 from mamv2xcalib_jax.config import override
 from mamv2xcalib_jax.models.config import model_preset
 from mamv2xcalib_jax.models.encoders import ResNetFPN
 from mamv2xcalib_jax.models.update import UpdateBlock
-
-
-def median_seconds(fn, args, repeats: int) -> float:
-    compiled = jax.jit(fn).lower(*args).compile()
-    jax.block_until_ready(compiled(*args))
-    runs = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        jax.block_until_ready(compiled(*args))
-        runs.append(time.perf_counter() - start)
-    return statistics.median(runs)
 
 
 def squares(fn, arity: int):
@@ -57,8 +45,8 @@ def main() -> None:
     print(f"{args.preset} preset, batch {n}, {c.height}x{c.width}, {c.iters(1)} iterations")
 
     def report(name: str, forward, *inputs) -> None:
-        print(f"{name:<16} forward {median_seconds(forward, inputs, args.repeats):.3f} s   "
-              f"forward+backward {median_seconds(squares(forward, len(inputs)), inputs, args.repeats):.3f} s", flush=True)
+        seconds = [measure(jax.jit(fn), inputs, args.repeats)["median_s"] for fn in (forward, squares(forward, len(inputs)))]
+        print(f"{name:<16} forward {seconds[0]:.3f} s   forward+backward {seconds[1]:.3f} s", flush=True)
 
     for name, encoder, x in [("rgb encoder", ResNetFPN(c.encoder_widths, c.feature_dim, "rgb"), image),
                              ("context encoder", ResNetFPN(c.encoder_widths, c.hidden_dim + c.context_dim, "rgb"), image),
