@@ -33,8 +33,9 @@ from mamv2xcalib_jax.checkpoints import restore_variables
 from mamv2xcalib_jax.config import from_dict
 from mamv2xcalib_jax.devices import replicate, shard_batch, to_host
 from mamv2xcalib_jax.experiment import ExperimentConfig
-from mamv2xcalib_jax.geometry import matrix_to_quaternion, mean_quaternion, perturbed_depth, quaternion_to_matrix
+from mamv2xcalib_jax.geometry import matrix_to_quaternion, perturbed_depth, quaternion_to_matrix, scale_intrinsics
 from mamv2xcalib_jax.metrics import rotation_errors
+from mamv2xcalib_jax.models.heads import fuse_frame_corrections
 from mamv2xcalib_jax.models.network import build_model
 from mamv2xcalib_jax.release.inputs import release_network_depth
 
@@ -65,7 +66,7 @@ def final_prediction(output: Any) -> jax.Array:
     return output.quaternions[-1] if hasattr(output, "quaternions") else output.quaternion
 
 
-FUSIONS = ("last", "mean")
+FUSIONS = ("last", "mean", "profile")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -73,7 +74,9 @@ class CascadeStage:
     """One trained model of a cascade: its label (e.g. "20deg stage 1"), network and variables.
 
     ``fusion`` runs a single-frame model on T-frame samples, the baselines of the paper's fusion
-    table: "last" keeps the last frame's estimate, "mean" averages the T estimates.
+    table: "last" keeps the last frame's estimate, "mean" averages the T estimates, "profile" (a
+    solver head only) solves once on the T frames' summed attitude profiles
+    (``models.heads.fuse_frame_corrections``).
     """
 
     label: str
@@ -85,6 +88,8 @@ class CascadeStage:
     def __post_init__(self) -> None:
         if self.fusion is not None and self.fusion not in FUSIONS:
             raise ValueError(f"fusion must be one of {FUSIONS} or None, got {self.fusion!r}")
+        if self.fusion == "profile" and self.config.model.rotation_head == "regress":
+            raise ValueError(f"fusion 'profile' needs a solver rotation head; {self.label} has 'regress'")
 
 
 def make_stage_predictor(stage: CascadeStage) -> Callable[[dict, dict, jax.Array], jax.Array]:
@@ -110,8 +115,17 @@ def _predictor(model: nn.Module, config: ExperimentConfig, fusion: str | None):
         batch_size, frames = image.shape[:2]
         fold = lambda x: x.reshape((batch_size * frames,) + x.shape[2:])  # noqa: E731
         output = model.apply(variables, fold(image), fold(depth), train=False, intrinsics=fold(batch["intrinsics"]))
-        per_frame = final_prediction(output).reshape(batch_size, frames, 4)
-        fused = per_frame[:, -1] if fusion == "last" else mean_quaternion(per_frame, axis=1)
+        unfold = lambda x: x.reshape((batch_size, frames) + x.shape[1:])  # noqa: E731
+        per_frame = unfold(final_prediction(output))
+        if fusion == "last":
+            fused = per_frame[:, -1]
+        elif fusion == "mean":
+            fused = fuse_frame_corrections(per_frame)
+        else:
+            flows = output.flows[-1]  # [B*T, h, w, 2]
+            grid = scale_intrinsics(batch["intrinsics"], flows.shape[-2] / config.model.width,
+                                    flows.shape[-3] / config.model.height)
+            fused = fuse_frame_corrections(per_frame, unfold(flows), unfold(output.weights[-1]), grid)
         return quaternion_to_matrix(fused)
 
     return jax.jit(predict)
@@ -201,5 +215,6 @@ def restore_stage(path: Path, eval_config: ExperimentConfig, which: str = "best"
     config = dataclasses.replace(eval_config, model=trained.model, train=trained.train, data=data).resolve()
     label = f"stage {trained.train.stage} +-{trained.train.max_deg:g}deg (step {step})"
     if fusion is not None:
-        label += f", {fusion} of T frames" if fusion == "mean" else ", last frame"
+        label += {"last": ", last frame", "mean": ", mean of T frames",
+                  "profile": ", solver on T frames' profiles"}[fusion]
     return CascadeStage(label, build_model(trained.model, trained.train.stage), variables, config, fusion)

@@ -1,4 +1,5 @@
-"""Evaluation: the cascade's composition order, and identical metrics on 1 and 4 devices."""
+"""Evaluation: the cascade's composition order, the fusion of a single-frame model's T estimates, and
+identical metrics on 1 and 4 devices."""
 
 from __future__ import annotations
 
@@ -14,11 +15,21 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+import pytest
+
 from conftest import TINY_MODEL
 from mamv2xcalib_jax.devices import data_mesh
 from mamv2xcalib_jax.experiment import experiment_preset
-from mamv2xcalib_jax.geometry import euler_xyz_to_matrix, matrix_to_quaternion, rotation_angle
+from mamv2xcalib_jax.geometry import (
+    euler_xyz_to_matrix,
+    matrix_to_quaternion,
+    rotation_angle,
+    rotation_flow,
+    scale_intrinsics,
+)
 from mamv2xcalib_jax.inference import CascadeStage, run_cascade
+from mamv2xcalib_jax.models.heads import solver_correction
+from mamv2xcalib_jax.models.network import Stage1Output
 
 
 class _Output(NamedTuple):
@@ -60,6 +71,49 @@ def test_cascade_applies_each_correction_after_the_previous_ones():
     assert result.errors["s0"]["total"][0] > 1.0
     assert result.errors["s1"]["total"][0] < 0.05
     np.testing.assert_allclose(result.corrections[0], C2 @ C1, atol=1e-5)
+
+
+class FlowOfARotation(nn.Module):
+    """A solver-head stand-in: every frame's flow is the one ``rotation`` induces, except in frames whose
+    image is all ones, whose flow is that of ``decoy`` and whose cells all have weight 0."""
+
+    rotation: tuple[float, ...]
+    decoy: tuple[float, ...]
+
+    def __call__(self, image, depth, train=False, intrinsics=None):
+        n, h, w = image.shape[0], image.shape[1] // 8, image.shape[2] // 8
+        grid = scale_intrinsics(intrinsics, 1 / 8, 1 / 8)
+        is_decoy = jnp.all(image == 1.0, axis=(1, 2, 3))
+        rotation = jnp.where(is_decoy[:, None, None], jnp.reshape(jnp.asarray(self.decoy), (3, 3)),
+                             jnp.reshape(jnp.asarray(self.rotation), (3, 3)))
+        flows = rotation_flow(rotation, grid, h, w)[None]  # [1, n, h, w, 2]
+        weights = jnp.broadcast_to(jnp.where(is_decoy, 0.0, 1.0)[None, :, None, None], flows.shape[:-1])
+        return Stage1Output(solver_correction(flows, weights, grid[None]), flows, weights)
+
+
+def test_profile_fusion_of_a_solver_head_weights_frames_by_their_cells():
+    config = experiment_preset("cpu", 1, TINY_MODEL + ["model.rotation_head=solver"])
+    H, W, T = config.data.height, config.data.width, 3
+    perturbation = np.asarray(euler_xyz_to_matrix(jnp.deg2rad(jnp.array([6.0, -9.0, 4.0]))), np.float32)
+    decoy = np.asarray(euler_xyz_to_matrix(jnp.deg2rad(jnp.array([-15.0, 10.0, 0.0]))), np.float32)
+    K = np.array([[0.8 * W, 0, W / 2], [0, 0.8 * W, H / 2], [0, 0, 1]], np.float32)
+    image = np.zeros((1, T, H, W, 3), np.float32)
+    image[:, 1] = 1.0  # the middle frame is the decoy
+    batch = {
+        "image": image, "points": np.ones((1, T, 8, 3), np.float32), "point_mask": np.ones((1, T, 8), bool),
+        "intrinsics": np.broadcast_to(K, (1, T, 3, 3)).copy(), "rotation": perturbation[None],
+        "target": np.asarray(matrix_to_quaternion(jnp.asarray(perturbation.T)))[None],
+        "sample_mask": np.ones(1, np.float32), "sample_id": np.zeros(1, np.int32),
+    }
+    # The stand-in sees the flow of the points' rotation, which is the sample's perturbation.
+    model = FlowOfARotation(tuple(perturbation.ravel().tolist()), tuple(decoy.ravel().tolist()))
+    stages = [CascadeStage(fusion, model, {}, config, fusion) for fusion in ("mean", "profile")]
+    errors = {stage.label: run_cascade([stage], [batch], data_mesh(jax.devices()[:1])).errors[stage.label]["total"][0]
+              for stage in stages}
+    assert errors["profile"] < 0.01, errors  # the decoy frame's cells weigh nothing
+    assert errors["mean"] > 3.0, errors  # averaging counts the decoy frame's estimate as much as the others
+    with pytest.raises(ValueError, match="needs a solver rotation head"):
+        CascadeStage("x", model, {}, experiment_preset("cpu", 1, TINY_MODEL), "profile")
 
 
 SCRIPT = """

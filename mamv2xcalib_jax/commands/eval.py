@@ -92,11 +92,15 @@ def run(args: argparse.Namespace) -> int:
         loader, result = evaluate(stages, config, max_deg)
         summaries = {label: summarize(errors) for label, errors in result.errors.items()}
         # On sequences, the stage-1 model of the same range on the same samples: its last frame's
-        # estimate and the mean of its T estimates (the paper's fusion baselines).
+        # estimate and the mean of its T estimates (the paper's fusion baselines), and with a solver
+        # head one solve on the T frames' summed attitude profiles.
         stage1 = args.run_dir / f"stage1_{config.train.max_deg:g}deg"
         if config.data.frames > 1 and (stage1 / "checkpoints").exists():
-            for fusion in ("last", "mean"):
-                baseline = restore_stage(stage1, config, args.checkpoint, fusion=fusion)
+            baselines = [restore_stage(stage1, config, args.checkpoint, fusion="last")]
+            solver_head = baselines[0].config.model.rotation_head != "regress"
+            for fusion in ("mean", "profile") if solver_head else ("mean",):
+                baselines.append(restore_stage(stage1, config, args.checkpoint, fusion=fusion))
+            for baseline in baselines:
                 _, baseline_result = evaluate([baseline], config, max_deg)
                 if not np.array_equal(baseline_result.sample_ids, result.sample_ids):
                     raise RuntimeError("the fusion baseline saw other samples than the cascade")

@@ -1,5 +1,5 @@
 """Rotation heads: the quaternion regression MLP (LeakyReLU(0.1), ending in an L2-normalised
-4-vector) and the Wahba solver's rotation of a flow."""
+4-vector), the Wahba solver's rotation of a flow, and the fusion of T frames' estimates."""
 
 from __future__ import annotations
 
@@ -7,8 +7,14 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
-from mamv2xcalib_jax.geometry.flow import rotation_from_flow
-from mamv2xcalib_jax.geometry.rotations import normalize_quaternion, quaternion_conjugate
+from mamv2xcalib_jax.geometry.flow import flow_attitude_profile, rotation_from_flow
+from mamv2xcalib_jax.geometry.rotations import (
+    mean_quaternion,
+    normalize_quaternion,
+    quaternion_conjugate,
+    quaternion_multiply,
+)
+from mamv2xcalib_jax.geometry.wahba import fuse_attitude_profiles
 from mamv2xcalib_jax.models.layers import torch_default_init
 
 
@@ -48,3 +54,26 @@ def solver_correction(flow: jax.Array, weights: jax.Array, grid_intrinsics: jax.
     Returns: [..., 4] (w, x, y, z), unit, w >= 0.
     """
     return quaternion_conjugate(rotation_from_flow(flow, grid_intrinsics, weights).quaternion)
+
+
+def fuse_frame_corrections(per_frame: jax.Array, flows: jax.Array | None = None, weights: jax.Array | None = None,
+                           grid_intrinsics: jax.Array | None = None) -> jax.Array:
+    """One correction from the estimates of T frames that share one perturbation.
+
+    Without flows (the "regress" head): the rotation mean of the T quaternions
+    (``geometry.mean_quaternion``, the paper's averaging). With the flows and the solver's weights
+    (the "solver" and "regress+solver" heads): the Wahba solver on the T frames' summed attitude
+    profile matrices, so a frame counts by its cells' confidence, then the mean over frames of
+    what each frame's estimate adds to its own solver rotation (the FC residual of
+    "regress+solver"; the identity for "solver").
+    Args: per_frame: [B, T, 4] each frame's correction quaternion; flows: [B, T, h, w, 2] the flows
+      they came from; weights: [B, T, h, w]; grid_intrinsics: [B, T, 3, 3] at the flow's grid.
+    Returns: [B, 4] unit (w, x, y, z).
+    """
+    if flows is None:
+        return mean_quaternion(per_frame, axis=1)
+    frame_solver = solver_correction(flows, weights, grid_intrinsics)  # [B, T, 4]
+    residual = mean_quaternion(quaternion_multiply(per_frame, quaternion_conjugate(frame_solver)), axis=1)
+    profiles = flow_attitude_profile(flows, grid_intrinsics, weights)  # [B, T, 3, 3]
+    fused = quaternion_conjugate(fuse_attitude_profiles(profiles, axis=1).quaternion)
+    return normalize_quaternion(quaternion_multiply(residual, fused), canonical=False)

@@ -20,10 +20,10 @@ import jax
 import jax.numpy as jnp
 
 from mamv2xcalib_jax import correlation
-from mamv2xcalib_jax.geometry import mean_quaternion, normalize_quaternion, quaternion_multiply, scale_intrinsics
+from mamv2xcalib_jax.geometry import normalize_quaternion, quaternion_multiply, scale_intrinsics
 from mamv2xcalib_jax.models.config import ModelConfig
 from mamv2xcalib_jax.models.encoders import ResNetFPN
-from mamv2xcalib_jax.models.heads import QuaternionHead, solver_correction
+from mamv2xcalib_jax.models.heads import QuaternionHead, fuse_frame_corrections, solver_correction
 from mamv2xcalib_jax.models.temporal import TemporalEncoder
 from mamv2xcalib_jax.models.update import ConfidenceHead, UpdateBlock
 
@@ -31,6 +31,7 @@ from mamv2xcalib_jax.models.update import ConfidenceHead, UpdateBlock
 class Stage1Output(NamedTuple):
     quaternions: jax.Array  # [iters, B, 4] unit (w, x, y, z), one per GRU iteration
     flows: jax.Array  # [iters, B, h, w, 2] cumulative flow after each iteration
+    weights: jax.Array | None = None  # [iters, B, h, w] the solver's cell weights (None for "regress")
 
 
 class Stage2Output(NamedTuple):
@@ -103,20 +104,32 @@ class _FlowNetwork(nn.Module):
         _, (flows, hidden) = self.update_block(net, coords0, context, corr_source)
         return flows, hidden
 
-    def rotations(self, flows: jax.Array, hidden: jax.Array, intrinsics: jax.Array | None) -> jax.Array:
+    def cell_weights(self, hidden: jax.Array) -> jax.Array | None:
+        """The solver's per-cell weights from the GRU states: hidden [iters, N, h, w, hidden_dim] ->
+        [iters, N, h, w] in (0, 1); None for the "regress" head."""
+        if self.config.rotation_head == "regress":
+            return None
+        return self.confidence_head(hidden.reshape((-1,) + hidden.shape[2:])).reshape(hidden.shape[:4])
+
+    def grid_intrinsics(self, intrinsics: jax.Array | None, flows: jax.Array) -> jax.Array | None:
+        """K [..., 3, 3] at the input size -> K at the grid of ``flows`` [..., h, w, 2] (None stays None)."""
+        if intrinsics is None:
+            return None
+        h, w = flows.shape[-3:-1]
+        return scale_intrinsics(intrinsics, w / self.config.width, h / self.config.height)
+
+    def rotations(self, flows: jax.Array, weights: jax.Array | None, intrinsics: jax.Array | None) -> jax.Array:
         """The rotation head (``config.rotation_head``) on each iteration's flow.
 
-        Args: flows: [iters, N, h, w, 2]; hidden: [iters, N, h, w, hidden_dim], the GRU states
-          (for the solver's weights); intrinsics: [N, 3, 3] at the input size (height x width), or
-          None for "regress". Returns: correction quaternions [iters, N, 4] (w, x, y, z), unit.
+        Args: flows: [iters, N, h, w, 2]; weights: [iters, N, h, w] (:meth:`cell_weights`; None for
+          "regress"); intrinsics: [N, 3, 3] at the input size (height x width), or None for
+          "regress". Returns: correction quaternions [iters, N, 4] (w, x, y, z), unit.
         """
         c = self.config
-        iters, n, h, w = flows.shape[:4]
+        iters, n = flows.shape[:2]
         quaternion = None
         if c.rotation_head != "regress":
-            weights = self.confidence_head(hidden.reshape((iters * n,) + hidden.shape[2:])).reshape(iters, n, h, w)
-            grid_intrinsics = scale_intrinsics(intrinsics, w / c.width, h / c.height)
-            quaternion = solver_correction(flows, weights, grid_intrinsics)
+            quaternion = solver_correction(flows, weights, self.grid_intrinsics(intrinsics, flows))
         if c.rotation_head != "solver":
             regressed = self.stage1_head(jnp.moveaxis(flows, -1, 2).reshape(iters, n, -1))  # C, H, W order
             quaternion = regressed if quaternion is None else normalize_quaternion(
@@ -144,7 +157,8 @@ class Stage1Network(_FlowNetwork):
         _check_input("depth", depth, (c.height, c.width, 1))
         self._check_intrinsics(intrinsics, image.shape[:1])
         flows, hidden = self.refine(image, depth, train and not freeze_batch_stats)
-        return Stage1Output(quaternions=self.rotations(flows, hidden, intrinsics), flows=flows)
+        weights = self.cell_weights(hidden)
+        return Stage1Output(quaternions=self.rotations(flows, weights, intrinsics), flows=flows, weights=weights)
 
 
 class Stage2Network(_FlowNetwork):
@@ -174,9 +188,14 @@ class Stage2Network(_FlowNetwork):
         feature = self.temporal_encoder(wide.reshape(batch, frames, h, iters * w, 2), train)
         quaternion = self.temporal_head(feature)
         if c.temporal_residual:
-            per_frame = self.rotations(flows[-1:], hidden[-1:], None if intrinsics is None else fold(intrinsics))[0]
-            fused = mean_quaternion(per_frame.reshape(batch, frames, 4), axis=1)  # [B, T, 4] -> [B, 4]
-            quaternion = quaternion_multiply(quaternion, fused)
+            # The temporal head corrects the training-free fusion of the per-frame estimates.
+            weights = self.cell_weights(hidden[-1:])
+            intrinsics = None if intrinsics is None else fold(intrinsics)
+            per_frame = self.rotations(flows[-1:], weights, intrinsics)[0]
+            unfold = lambda x: x.reshape((batch, frames) + x.shape[1:])  # noqa: E731
+            solver_inputs = () if weights is None else (
+                unfold(flows[-1]), unfold(weights[0]), unfold(self.grid_intrinsics(intrinsics, flows)))
+            quaternion = quaternion_multiply(quaternion, fuse_frame_corrections(unfold(per_frame), *solver_inputs))
         return Stage2Output(quaternion=quaternion, flows=flows.reshape(iters, batch, frames, h, w, 2))
 
 
