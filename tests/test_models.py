@@ -159,9 +159,10 @@ def test_output_shapes_and_dtypes(changes):
         iters = config.iters(stage)
         if stage == 1:
             assert out.quaternions.shape == (iters, 3, 4) and out.flows.shape == (iters, 3, h, w, 2)
+            assert out.weights is None if config.rotation_head == "regress" else out.weights.shape == (iters, 3, h, w)
         else:
             assert out.quaternion.shape == (3, 4) and out.flows.shape == (iters, 3, config.frames, h, w, 2)
-        assert all(x.dtype == jnp.float32 for x in out)
+        assert all(x.dtype == jnp.float32 for x in out if x is not None)
 
 
 def test_bad_inputs_and_configs_raise_clear_errors():
