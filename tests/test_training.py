@@ -136,6 +136,26 @@ def test_a_cascade_model_starts_from_the_weights_it_is_given(tiny_benchmark, tmp
     trainer.checkpoints.close()
 
 
+def test_stage2_on_a_solver_head_starts_from_every_stage1_module_and_refuses_another_head(tiny_benchmark, tmp_path):
+    _, stage1 = run_trainer(tiny_config(1, "train.max_steps=1", "model.rotation_head=regress+solver"), tmp_path,
+                            tiny_benchmark)
+    frames = load_frames(tiny_benchmark, "train")
+    trainer = loop.Trainer(tiny_config(2, "model.rotation_head=regress+solver"), tmp_path, frames, [],
+                           tiny_benchmark, progress=False)
+    start = trainer._initial_variables()
+    trainer.checkpoints.close()
+    assert {"stage1_head", "confidence_head"} <= set(stage1["params"])
+    for name, params in stage1["params"].items():
+        assert leaves_equal(params, start["params"][name]), name
+    # A regress stage-1 model lacks the confidence head a solver stage 2 needs.
+    run_trainer(tiny_config(1, "train.max_steps=1"), tmp_path / "regress", tiny_benchmark)
+    config = tiny_config(2, "model.rotation_head=solver", f"train.stage1_checkpoint={tmp_path / 'regress' / 'stage1_20deg'}")
+    trainer = loop.Trainer(config, tmp_path / "solver", frames, [], tiny_benchmark, progress=False)
+    with pytest.raises(ValueError, match="has no confidence_head"):
+        trainer._initial_variables()
+    trainer.checkpoints.close()
+
+
 @pytest.mark.parametrize("unfreeze_batch_stats", [True, False])
 def test_stage2_unfreezes_everything_and_batch_stats_only_when_asked(tiny_benchmark, tmp_path, unfreeze_batch_stats):
     _, stage1 = run_trainer(tiny_config(1, "train.max_steps=1"), tmp_path, tiny_benchmark)

@@ -33,7 +33,8 @@ log = logging.getLogger(__name__)
 
 # Stage 2 trains these first, with the flow network frozen.
 TEMPORAL_MODULES = ("temporal_encoder", "temporal_head")
-STAGE1_MODULES = ("rgb_encoder", "context_encoder", "depth_encoder", "update_block", "stage1_head")
+STAGE1_MODULES = ("rgb_encoder", "context_encoder", "depth_encoder", "update_block", "stage1_head",
+                  "confidence_head")
 
 
 @dataclasses.dataclass
@@ -174,8 +175,12 @@ class Trainer:
             params = dict(variables["params"])
             batch_stats = dict(variables.get("batch_stats", {}))
             for name in STAGE1_MODULES:
-                if name not in params:  # stage1_head: only with model.temporal_residual
+                if name not in params:  # the per-frame heads: only with model.temporal_residual
                     continue
+                if name not in stage1["params"]:
+                    raise ValueError(f"the stage-1 model in {path} has no {name} for this stage 2 "
+                                     f"(model.rotation_head={config.model.rotation_head!r}): train stage 2 with the "
+                                     f"stage-1 model's rotation_head")
                 params[name] = stage1["params"][name]
                 if name in stage1["batch_stats"]:
                     batch_stats[name] = stage1["batch_stats"][name]
