@@ -41,3 +41,43 @@ def test_the_refinement_preprocessing_is_made_once_per_camera(monkeypatch):
     for start in (None, np.diag([1.0, -1.0, -1.0]), np.eye(3)):
         calibrate_camera(data, Method(refine=RefineConfig()), None, start)
     assert prepared == [[frame]] and scenes == ["scene1"] * 3
+
+
+def test_network_then_refinement_keeps_the_start_whose_refinement_aligns_better(monkeypatch):
+    """A stand-in refinement that stays where it starts and scores closeness to the true extrinsic
+    (the identity): the kept answer is the better of the network's estimate and the given start."""
+    from mamv2xcalib_jax.calibration.network_estimate import Calibration
+    from mamv2xcalib_jax.geometry import axis_angle_to_matrix
+
+    def rotation(vector):
+        return np.asarray(axis_angle_to_matrix(np.asarray(vector, np.float32)), np.float64)
+
+    def angle(R):
+        return float(np.arccos(np.clip((np.trace(R) - 1) / 2, -1, 1)))
+
+    def refine(frames, config, scene):
+        score = -angle(frames[0].lidar_to_camera[:3, :3])
+        return RefinementResult(np.eye(3), np.stack([f.lidar_to_camera for f in frames]), score - 0.1, score,
+                                float("nan"), np.zeros(1), np.zeros(1), 0, 0, 0.0)
+
+    network_correction = {}
+    monkeypatch.setattr(camera, "prepare_refinement", lambda frames, config: "scene")
+    monkeypatch.setattr(camera, "refine_rotation", refine)
+    monkeypatch.setattr(camera, "calibrate", lambda stages, batches, mesh, rotation, progress: Calibration(
+        network_correction["C"], network_correction["C"][None], np.zeros(1), np.zeros(1)))
+    frame = CameraFrame(np.zeros((8, 8)), np.zeros((1, 3)), np.eye(3), np.eye(4))
+    data = CameraData("cam", ["record"], [], [frame], [])
+    start = rotation([0.03, 0.0, 0.0])  # the given extrinsic is 1.7 deg off
+
+    network_correction["C"] = rotation([0.0, 0.2, 0.0])  # a network that moves it 11 deg away
+    both = calibrate_camera(data, Method(("stage",), RefineConfig()), None, start)
+    np.testing.assert_allclose(both.correction, np.eye(3), atol=1e-12)
+    assert both.refinement_start == "start" and set(both.refinement_scores) == {"network", "start"}
+    only = calibrate_camera(data, Method(("stage",), RefineConfig(), refine_start="network"), None, start)
+    np.testing.assert_allclose(only.correction, network_correction["C"], atol=1e-12)
+    assert only.refinement_start == "network" and set(only.refinement_scores) == {"network"}
+
+    network_correction["C"] = start.T  # a network that finds the error exactly
+    both = calibrate_camera(data, Method(("stage",), RefineConfig()), None, start)
+    np.testing.assert_allclose(both.correction, start.T, atol=1e-12)
+    assert both.refinement_start == "network"

@@ -1,6 +1,11 @@
 """The whole calibration of one camera from its frames: the trained cascade's estimate (optional),
 then the train-free refinement (optional), from a given start extrinsic.
 
+With both, the refinement runs from the cascade's estimate and, unless ``refine_start="network"``,
+also from the start extrinsic itself, and keeps the answer with the better alignment score: a
+network that moves a nearly calibrated camera away (a bias on images unlike its training data)
+then costs a second refinement instead of the answer.
+
 Convention: a camera's frames carry their nominal LiDAR -> camera extrinsics T_i (p_cam = R p + t).
 A start rotation S (the identity for a real calibration; a known perturbation in the self-test)
 makes the extrinsic the method starts from [S 0; 0 1] T_i. The method returns one correction C for
@@ -31,17 +36,25 @@ from mamv2xcalib_jax.refinement import (CameraFrame, CameraScene, RefineConfig, 
 log = logging.getLogger(__name__)
 
 
+REFINE_STARTS = ("both", "network")
+
+
 @dataclasses.dataclass(frozen=True)
 class Method:
     """What a calibration runs: the cascade ``stages`` (empty: none) then, if ``refine`` is set,
-    the refinement from the cascade's estimate (or from the start extrinsic without a cascade)."""
+    the refinement from the cascade's estimate (or from the start extrinsic without a cascade).
+    ``refine_start`` (with both): "both" also refines from the start extrinsic and keeps the
+    better score; "network" only from the cascade's estimate."""
 
     stages: tuple[CascadeStage, ...] = ()
     refine: RefineConfig | None = None
+    refine_start: str = "both"
 
     def __post_init__(self) -> None:
         if not self.stages and self.refine is None:
             raise ValueError("a calibration needs trained models (--models), the refinement (--refine), or both")
+        if self.refine_start not in REFINE_STARTS:
+            raise ValueError(f"refine_start must be one of {REFINE_STARTS}, got {self.refine_start!r}")
 
     @property
     def name(self) -> str:
@@ -68,12 +81,22 @@ class CameraData:
 @dataclasses.dataclass
 class CameraResult:
     """correction: [3, 3] C (see the module docstring); network: the cascade's per-frame estimates
-    (None without a cascade); refinement: the refinement's result (None without); seconds: wall time."""
+    (None without a cascade); refinement: the kept refinement's result (None without);
+    refinement_scores: the final score of the refinement from each start it ran from ("network",
+    "start"); seconds: wall time."""
 
     correction: np.ndarray
     network: Calibration | None
     refinement: RefinementResult | None
     seconds: float
+    refinement_scores: dict[str, float] = dataclasses.field(default_factory=dict)
+
+    @property
+    def refinement_start(self) -> str | None:
+        """The start the kept refinement ran from ("network" or "start"; None without one)."""
+        if not self.refinement_scores:
+            return None
+        return max(self.refinement_scores, key=self.refinement_scores.get)
 
 
 def load_camera(name: str, records: Sequence[FrameRecord], config: ExperimentConfig | None, method: Method,
@@ -128,16 +151,24 @@ def calibrate_camera(data: CameraData, method: Method, mesh: Mesh | None, start:
     """Calibrate one camera from the start rotation ``start`` [3, 3] (default: the identity)."""
     began = time.perf_counter()
     start = np.eye(3) if start is None else np.asarray(start, np.float64)
-    correction, network, refinement = np.eye(3), None, None
+    correction, network, refinement, scores = np.eye(3), None, None, {}
     if method.stages:
         network = calibrate(method.stages, data.batches, mesh, rotation=start, progress=progress)
         correction = network.correction
     if method.refine is not None:
-        initial = correction @ start
-        frames = [frame._replace(lidar_to_camera=corrected_extrinsic(initial, frame.lidar_to_camera))
-                  for frame in data.frames]
         if method.refine not in data.scenes:
             data.scenes[method.refine] = prepare_refinement(data.frames, method.refine)
-        refinement = refine_rotation(frames, method.refine, data.scenes[method.refine])
-        correction = refinement.correction @ correction
-    return CameraResult(correction, network, refinement, time.perf_counter() - began)
+        starts = {"network": correction} if method.stages else {"start": correction}
+        if method.stages and method.refine_start == "both":
+            starts["start"] = np.eye(3)
+        best = None
+        for label, initial in starts.items():
+            frames = [frame._replace(lidar_to_camera=corrected_extrinsic(initial @ start, frame.lidar_to_camera))
+                      for frame in data.frames]
+            candidate = refine_rotation(frames, method.refine, data.scenes[method.refine])
+            scores[label] = candidate.score_after
+            if best is None or candidate.score_after > best[1].score_after:
+                best = (initial, candidate)
+        initial, refinement = best
+        correction = refinement.correction @ initial
+    return CameraResult(correction, network, refinement, time.perf_counter() - began, scores)

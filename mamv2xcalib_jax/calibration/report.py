@@ -30,7 +30,8 @@ def camera_confidence(data: CameraData, result: CameraResult, checks: dict, stat
         refinement = result.refinement
         confidence["refinement"] = {"score_before": refinement.score_before, "score_after": refinement.score_after,
                                     "iterations": refinement.iterations, "candidates": refinement.candidates,
-                                    "seconds": refinement.seconds}
+                                    "seconds": refinement.seconds, "start": result.refinement_start,
+                                    "score_after_by_start": dict(result.refinement_scores)}
     return confidence
 
 

@@ -27,6 +27,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--refine", action="store_true",
                         help="refine the rotation by aligning image edges with LiDAR edges (train-free; after the "
                              "cascade, or alone from the nominal extrinsic when no --models are given)")
+    parser.add_argument("--refine-start", default="both", choices=("both", "network"),
+                        help="with --models and --refine: refine from the network's estimate and from the given "
+                             "extrinsic and keep the better alignment score (both), or only from the estimate")
     parser.add_argument("--refine-set", nargs="*", default=[], metavar="FIELD=VALUE",
                         help="RefineConfig overrides, e.g. search_deg=3 steps=60")
     parser.add_argument("--split", default=None, help="only this split of the data (default: all frames)")
@@ -93,7 +96,7 @@ def run(args: argparse.Namespace) -> int:
         config = stages[0].config
     refine = override(RefineConfig(), args.refine_set) if args.refine or args.refine_set else None
     try:
-        method = Method(stages, refine)
+        method = Method(stages, refine, args.refine_start)
     except ValueError as error:
         raise SystemExit(str(error)) from None
     out_dir = args.out or args.run_dir / "calibration"
