@@ -4,8 +4,9 @@ Cases (batch 1 unless --batch, float32, jitted; compile timed apart from the run
 warm-up call, each ended with ``block_until_ready``):
 - stage-1 forward and train step (forward, the project's iteration-weighted loss, backward,
   Adam with gradient clipping);
-- stage-2 forward (one sequence of T frames) and the frozen-phase train step (only the temporal
-  encoder and head trainable, BatchNorm statistics frozen).
+- stage-2 forward (one sequence of T frames), the frozen-phase train step (only the temporal
+  encoder and head trainable, BatchNorm statistics frozen) and the all-parameters train step (the
+  phase after the unfreeze: every parameter trainable, BatchNorm statistics updated).
 GFLOP/s is XLA's ``cost_analysis()["flops"]`` of the compiled function divided by its median
 time; a large float32 matmul reached about 270 GFLOP/s on the machine of the release's figures, and
 the script times one first (on 2026-12-17 this machine kind gave 122: compare ratios only there).
@@ -39,6 +40,7 @@ RELEASE_S = {
     ("paper", "stage-1 train step"): 2.68,
     ("paper", "stage-2 forward"): 5.45,
     ("paper", "stage-2 train step (frozen phase)"): 56.0,
+    ("paper", "stage-2 train step (all parameters)"): 177.0,
 }
 FROZEN_PHASE_TRAINABLE = ("temporal_encoder", "temporal_head")
 
@@ -84,32 +86,36 @@ def cases(config, stage: int, batch: int = 1):
     forward = jax.jit(lambda v, i, d: model.apply(v, i, d, train=False))
     yield f"stage-{stage} forward", forward, (variables, image, depth)
 
+    def train_step_case(name, loss_fn, trainable):
+        def train_step(params, opt_state, batch_stats, i, d, key):
+            (loss, batch_stats), grads = jax.value_and_grad(loss_fn, has_aux=True)(params, batch_stats, i, d, key)
+            updates, opt_state = optimizer.update(grads, opt_state, params)
+            return optax.apply_updates(params, updates), opt_state, batch_stats, loss
+
+        args = (trainable, optimizer.init(trainable), variables["batch_stats"], image, depth, jax.random.key(2))
+        return name, jax.jit(train_step), args
+
     if stage == 1:
         def loss_fn(params, batch_stats, i, d, key):
             out, state = model.apply({"params": params, "batch_stats": batch_stats}, i, d, train=True,
                                      mutable=["batch_stats"], rngs={"dropout": key})
             return sequence_loss(out.quaternions, target), state["batch_stats"]
 
-        trainable = variables["params"]
-        name = "stage-1 train step"
-    else:
-        frozen = {k: v for k, v in variables["params"].items() if k not in FROZEN_PHASE_TRAINABLE}
+        yield train_step_case("stage-1 train step", loss_fn, variables["params"])
+        return
 
+    def stage2_loss(frozen: dict, freeze_batch_stats: bool):
         def loss_fn(params, batch_stats, i, d, key):
-            out = model.apply({"params": {**frozen, **params}, "batch_stats": batch_stats}, i, d, train=True,
-                              freeze_batch_stats=True, rngs={"dropout": key})
-            return jnp.mean(calibration_loss(out.quaternion, target)), batch_stats
+            out, state = model.apply({"params": {**frozen, **params}, "batch_stats": batch_stats}, i, d, train=True,
+                                     freeze_batch_stats=freeze_batch_stats, mutable=["batch_stats"],
+                                     rngs={"dropout": key})
+            return jnp.mean(calibration_loss(out.quaternion, target)), state["batch_stats"]
+        return loss_fn
 
-        trainable = {k: variables["params"][k] for k in FROZEN_PHASE_TRAINABLE}
-        name = "stage-2 train step (frozen phase)"
-
-    def train_step(params, opt_state, batch_stats, i, d, key):
-        (loss, batch_stats), grads = jax.value_and_grad(loss_fn, has_aux=True)(params, batch_stats, i, d, key)
-        updates, opt_state = optimizer.update(grads, opt_state, params)
-        return optax.apply_updates(params, updates), opt_state, batch_stats, loss
-
-    args = (trainable, optimizer.init(trainable), variables["batch_stats"], image, depth, jax.random.key(2))
-    yield name, jax.jit(train_step), args
+    frozen = {k: v for k, v in variables["params"].items() if k not in FROZEN_PHASE_TRAINABLE}
+    yield train_step_case("stage-2 train step (frozen phase)", stage2_loss(frozen, True),
+                          {k: variables["params"][k] for k in FROZEN_PHASE_TRAINABLE})
+    yield train_step_case("stage-2 train step (all parameters)", stage2_loss({}, False), variables["params"])
 
 
 def matmul_gflop_per_s(size: int = 2048, repeats: int = 5) -> float:
