@@ -33,9 +33,9 @@ from mamv2xcalib_jax.checkpoints import restore_variables
 from mamv2xcalib_jax.config import from_dict
 from mamv2xcalib_jax.devices import replicate, shard_batch, to_host
 from mamv2xcalib_jax.experiment import ExperimentConfig
-from mamv2xcalib_jax.geometry import matrix_to_quaternion, perturbed_depth, quaternion_to_matrix, scale_intrinsics
+from mamv2xcalib_jax.geometry import matrix_to_quaternion, perturbed_depth, quaternion_to_matrix
 from mamv2xcalib_jax.metrics import rotation_errors
-from mamv2xcalib_jax.models.heads import fuse_frame_corrections
+from mamv2xcalib_jax.models.heads import fuse_frame_corrections, grid_intrinsics
 from mamv2xcalib_jax.models.network import build_model
 from mamv2xcalib_jax.release.inputs import release_network_depth
 
@@ -122,10 +122,8 @@ def _predictor(model: nn.Module, config: ExperimentConfig, fusion: str | None):
         elif fusion == "mean":
             fused = fuse_frame_corrections(per_frame)
         else:
-            flows = output.flows[-1]  # [B*T, h, w, 2]
-            grid = scale_intrinsics(batch["intrinsics"], flows.shape[-2] / config.model.width,
-                                    flows.shape[-3] / config.model.height)
-            fused = fuse_frame_corrections(per_frame, unfold(flows), unfold(output.weights[-1]), grid)
+            fused = fuse_frame_corrections(per_frame, unfold(output.flows[-1]), unfold(output.weights[-1]),
+                                           grid_intrinsics(batch["intrinsics"], config.model))
         return quaternion_to_matrix(fused)
 
     return jax.jit(predict)

@@ -8,6 +8,7 @@ import jax
 import jax.numpy as jnp
 
 from mamv2xcalib_jax.geometry.flow import flow_attitude_profile, rotation_from_flow
+from mamv2xcalib_jax.geometry.projection import scale_intrinsics
 from mamv2xcalib_jax.geometry.rotations import (
     mean_quaternion,
     normalize_quaternion,
@@ -15,6 +16,7 @@ from mamv2xcalib_jax.geometry.rotations import (
     quaternion_multiply,
 )
 from mamv2xcalib_jax.geometry.wahba import fuse_attitude_profiles
+from mamv2xcalib_jax.models.config import ModelConfig
 from mamv2xcalib_jax.models.layers import torch_default_init
 
 
@@ -43,6 +45,13 @@ class QuaternionHead(nn.Module):
             kernel_init=torch_default_init)
         q = nn.Dense(4, name=f"fc{len(self.hidden_dims) + 1}", **last)(x)
         return normalize_quaternion(q, canonical=False)
+
+
+def grid_intrinsics(intrinsics: jax.Array, config: ModelConfig) -> jax.Array:
+    """K [..., 3, 3] at the network's input size (height x width) -> K at its flow grid
+    (``config.feature_size``), where the solver and the flow loss read the flow."""
+    h, w = config.feature_size
+    return scale_intrinsics(intrinsics, w / config.width, h / config.height)
 
 
 def solver_correction(flow: jax.Array, weights: jax.Array, grid_intrinsics: jax.Array) -> jax.Array:

@@ -20,10 +20,10 @@ import jax
 import jax.numpy as jnp
 
 from mamv2xcalib_jax import correlation
-from mamv2xcalib_jax.geometry import normalize_quaternion, quaternion_multiply, scale_intrinsics
+from mamv2xcalib_jax.geometry import normalize_quaternion, quaternion_multiply
 from mamv2xcalib_jax.models.config import ModelConfig
 from mamv2xcalib_jax.models.encoders import ResNetFPN
-from mamv2xcalib_jax.models.heads import QuaternionHead, fuse_frame_corrections, solver_correction
+from mamv2xcalib_jax.models.heads import QuaternionHead, fuse_frame_corrections, grid_intrinsics, solver_correction
 from mamv2xcalib_jax.models.temporal import TemporalEncoder
 from mamv2xcalib_jax.models.update import ConfidenceHead, UpdateBlock
 
@@ -111,13 +111,6 @@ class _FlowNetwork(nn.Module):
             return None
         return self.confidence_head(hidden.reshape((-1,) + hidden.shape[2:])).reshape(hidden.shape[:4])
 
-    def grid_intrinsics(self, intrinsics: jax.Array | None, flows: jax.Array) -> jax.Array | None:
-        """K [..., 3, 3] at the input size -> K at the grid of ``flows`` [..., h, w, 2] (None stays None)."""
-        if intrinsics is None:
-            return None
-        h, w = flows.shape[-3:-1]
-        return scale_intrinsics(intrinsics, w / self.config.width, h / self.config.height)
-
     def rotations(self, flows: jax.Array, weights: jax.Array | None, intrinsics: jax.Array | None) -> jax.Array:
         """The rotation head (``config.rotation_head``) on each iteration's flow.
 
@@ -129,7 +122,7 @@ class _FlowNetwork(nn.Module):
         iters, n = flows.shape[:2]
         quaternion = None
         if c.rotation_head != "regress":
-            quaternion = solver_correction(flows, weights, self.grid_intrinsics(intrinsics, flows))
+            quaternion = solver_correction(flows, weights, grid_intrinsics(intrinsics, c))
         if c.rotation_head != "solver":
             regressed = self.stage1_head(jnp.moveaxis(flows, -1, 2).reshape(iters, n, -1))  # C, H, W order
             quaternion = regressed if quaternion is None else normalize_quaternion(
@@ -194,7 +187,7 @@ class Stage2Network(_FlowNetwork):
             per_frame = self.rotations(flows[-1:], weights, intrinsics)[0]
             unfold = lambda x: x.reshape((batch, frames) + x.shape[1:])  # noqa: E731
             solver_inputs = () if weights is None else (
-                unfold(flows[-1]), unfold(weights[0]), unfold(self.grid_intrinsics(intrinsics, flows)))
+                unfold(flows[-1]), unfold(weights[0]), unfold(grid_intrinsics(intrinsics, c)))
             quaternion = quaternion_multiply(quaternion, fuse_frame_corrections(unfold(per_frame), *solver_inputs))
         return Stage2Output(quaternion=quaternion, flows=flows.reshape(iters, batch, frames, h, w, 2))
 

@@ -10,7 +10,7 @@ import jax.numpy as jnp
 import optax
 
 from mamv2xcalib_jax.experiment import ExperimentConfig
-from mamv2xcalib_jax.geometry import rotation_flow, scale_intrinsics
+from mamv2xcalib_jax.geometry import rotation_flow
 from mamv2xcalib_jax.inference import Batch, final_prediction, network_inputs
 from mamv2xcalib_jax.losses import (
     calibration_loss,
@@ -20,6 +20,7 @@ from mamv2xcalib_jax.losses import (
     safe_norm,
     sequence_loss,
 )
+from mamv2xcalib_jax.models.heads import grid_intrinsics
 from mamv2xcalib_jax.training.state import TrainState
 
 
@@ -38,9 +39,8 @@ def target_flow(batch: Batch, config: ExperimentConfig) -> jax.Array:
     """
     h, w = config.model.feature_size
     intrinsics = batch["intrinsics"]
-    grid_intrinsics = scale_intrinsics(intrinsics, w / config.model.width, h / config.model.height)
     rotation = batch["rotation"].reshape(batch["rotation"].shape[:1] + (1,) * (intrinsics.ndim - 3) + (3, 3))
-    return rotation_flow(rotation, grid_intrinsics, h, w)
+    return rotation_flow(rotation, grid_intrinsics(intrinsics, config.model), h, w)
 
 
 def make_train_step(model: nn.Module, config: ExperimentConfig, optimizer: optax.GradientTransformation,
