@@ -212,7 +212,16 @@ def restore_stage(path: Path, eval_config: ExperimentConfig, which: str = "best"
                                release_canvas=trained.data.release_canvas)
     config = dataclasses.replace(eval_config, model=trained.model, train=trained.train, data=data).resolve()
     label = f"stage {trained.train.stage} +-{trained.train.max_deg:g}deg (step {step})"
-    if fusion is not None:
-        label += {"last": ", last frame", "mean": ", mean of T frames",
-                  "profile": ", solver on T frames' profiles"}[fusion]
-    return CascadeStage(label, build_model(trained.model, trained.train.stage), variables, config, fusion)
+    stage = CascadeStage(label, build_model(trained.model, trained.train.stage), variables, config)
+    return stage if fusion is None else fused_stage(stage, fusion)
+
+
+_FUSION_LABELS = {"last": ", last frame", "mean": ", mean of T frames", "profile": ", solver on T frames' profiles"}
+
+
+def fused_stage(stage: CascadeStage, fusion: str) -> CascadeStage:
+    """The single-frame model of ``stage`` run on T-frame samples with ``fusion`` (see ``CascadeStage``),
+    its label naming the fusion; the variables are shared, not restored again."""
+    if fusion not in _FUSION_LABELS:
+        raise ValueError(f"fusion must be one of {FUSIONS}, got {fusion!r}")
+    return dataclasses.replace(stage, label=stage.label + _FUSION_LABELS[fusion], fusion=fusion)

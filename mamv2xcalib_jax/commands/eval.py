@@ -45,7 +45,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from mamv2xcalib_jax.pipeline.loader import BatchLoader
     from mamv2xcalib_jax.devices import data_mesh, initialize_distributed
-    from mamv2xcalib_jax.inference import find_stage_runs, restore_stage, run_cascade
+    from mamv2xcalib_jax.inference import find_stage_runs, fused_stage, restore_stage, run_cascade
     from mamv2xcalib_jax.evaluation.pictures import draw_reprojections
     from mamv2xcalib_jax.evaluation.sample_table import sample_distances, write_sample_errors
     from mamv2xcalib_jax.metrics import format_table, summarize
@@ -96,11 +96,9 @@ def run(args: argparse.Namespace) -> int:
         # head one solve on the T frames' summed attitude profiles.
         stage1 = args.run_dir / f"stage1_{config.train.max_deg:g}deg"
         if config.data.frames > 1 and (stage1 / "checkpoints").exists():
-            baselines = [restore_stage(stage1, config, args.checkpoint, fusion="last")]
-            solver_head = baselines[0].config.model.rotation_head != "regress"
-            for fusion in ("mean", "profile") if solver_head else ("mean",):
-                baselines.append(restore_stage(stage1, config, args.checkpoint, fusion=fusion))
-            for baseline in baselines:
+            single_frame = restore_stage(stage1, config, args.checkpoint)
+            fusions = ("last", "mean") + (("profile",) if single_frame.config.model.rotation_head != "regress" else ())
+            for baseline in (fused_stage(single_frame, fusion) for fusion in fusions):
                 _, baseline_result = evaluate([baseline], config, max_deg)
                 if not np.array_equal(baseline_result.sample_ids, result.sample_ids):
                     raise RuntimeError("the fusion baseline saw other samples than the cascade")
