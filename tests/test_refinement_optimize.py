@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from mamv2xcalib_jax.geometry.rotations import euler_xyz_to_matrix
-from mamv2xcalib_jax.refinement.optimize import RefineConfig, refine_rotation, search_grid
+from mamv2xcalib_jax.refinement.optimize import RefineConfig, alignment_score, refine_rotation, search_grid
 from tests.fixtures_data import OPENCALIB, requires_real_data
 from tests.fixtures_refinement import rotated_start, street_frame
 
@@ -54,6 +54,22 @@ def test_frames_of_one_camera_share_one_correction_that_undoes_a_known_perturbat
 def test_the_true_extrinsic_stays_put(streets):
     result = refine_rotation(streets, CONFIG)  # the same shapes as above: compiled once
     assert angle_deg(result.correction) < 0.15
+
+
+def test_the_alignment_score_is_a_function_of_the_extrinsic_that_peaks_at_the_truth(streets):
+    """Refinements from two starts that find the truth report the score of their answer, whatever
+    their start; a wrong extrinsic scores lower the further it is off."""
+    results = [refine_rotation([rotated_start(frame, error_matrix(degrees)) for frame in streets], CONFIG)
+               for degrees in ([-1.5, 3.0, -2.0], [2.5, -1.0, 1.5])]
+    for result in results:
+        at_answer = [frame._replace(lidar_to_camera=T) for frame, T in zip(streets, result.lidar_to_camera)]
+        score, per_frame = alignment_score(at_answer, CONFIG)
+        assert result.score_after == pytest.approx(score)
+        np.testing.assert_allclose(result.frame_scores_after, per_frame, rtol=1e-6)
+    assert results[0].score_after == pytest.approx(results[1].score_after, rel=0.02)
+    scores = [alignment_score([rotated_start(frame, error_matrix([d, -d, d])) for frame in streets], CONFIG)[0]
+              for d in (0.0, 0.5, 2.0)]
+    assert scores[0] > scores[1] > scores[2]
 
 
 def test_bad_input_fails_naming_the_field(streets):

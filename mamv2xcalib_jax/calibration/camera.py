@@ -44,7 +44,8 @@ class Method:
     """What a calibration runs: the cascade ``stages`` (empty: none) then, if ``refine`` is set,
     the refinement from the cascade's estimate (or from the start extrinsic without a cascade).
     ``refine_start`` (with both): "both" also refines from the start extrinsic and keeps the
-    better score; "network" only from the cascade's estimate."""
+    better score (``refinement.alignment_score``: a function of the answer alone, so the two
+    compare fairly); "network" only from the cascade's estimate."""
 
     stages: tuple[CascadeStage, ...] = ()
     refine: RefineConfig | None = None

@@ -7,7 +7,10 @@
 2. Refinement: from each kept candidate, Adam (optax) ascends the score on each scale in turn,
    coarse to fine, the step size tied to the scale, the correction kept within the search box
    (one coarse step beyond it).
-3. The candidate with the best score on the finest scale wins.
+3. The candidate with the best finest-scale score wins: ``refine_targets`` scores the candidates
+   on the edge points selected around the start; ``refine_rotation`` scores each on the points
+   around itself (``alignment_score``), so that a candidate gains nothing by turning more edge
+   points into view, and answers from different starts compare fairly.
 
 The correction R_c is left-multiplied onto the extrinsic, a rotation about the camera centre as in
 the architecture notes (T_init = dT T_LC): R' = R_c R, t' = R_c t. Deterministic: no randomness
@@ -73,8 +76,8 @@ class RefinementResult(NamedTuple):
     Attributes:
       correction: [3, 3] float64 R_c (refined extrinsic: R_c R, R_c t).
       lidar_to_camera: [F, 4, 4] float64, each frame's refined extrinsic.
-      score_before, score_after: the finest-scale score at the initial and the refined extrinsic.
-      runner_up_score: the finest-scale score of the best refined candidate more than two coarse
+      score_before, score_after: ``alignment_score`` at the initial and at the refined extrinsic.
+      runner_up_score: the ``alignment_score`` of the best refined candidate more than two coarse
         grid steps from the winner (nan if none): close to score_after means the images allow
         two different answers, and the refinement should not be trusted.
       frame_scores_before, frame_scores_after: [F] the same per frame.
@@ -150,13 +153,26 @@ def ascend(rotvecs: jax.Array, edges: EdgePoints, maps: jax.Array, map_scale: fl
 
 class SearchOutcome(NamedTuple):
     """What ``refine_targets`` found: rotvec [3] float64, the best correction's rotation vector;
-    score and runner_up (see RefinementResult); iterations; candidates."""
+    score and runner_up (see RefinementResult); iterations; candidates; finals: [K, 3] float64,
+    every refined candidate's rotation vector; final_scores: [K] their scores; separation: radians,
+    how far apart two answers must be to count as different (two coarse grid steps)."""
 
     rotvec: np.ndarray
     score: float
     runner_up: float
     iterations: int
     candidates: int
+    finals: np.ndarray
+    final_scores: np.ndarray
+    separation: float
+
+
+def _best_and_runner_up(rotvecs: np.ndarray, scores: np.ndarray, separation: float) -> tuple[int, float]:
+    """The best-scoring of K rotation vectors [K, 3] and the best score among those more than
+    ``separation`` (radians) from it (nan if none)."""
+    best = int(np.argmax(scores))
+    distinct = np.linalg.norm(rotvecs - rotvecs[best], axis=1) > separation
+    return best, float(scores[distinct].max()) if np.any(distinct) else float("nan")
 
 
 def refine_targets(targets: CameraTargets, config: RefineConfig = RefineConfig(),
@@ -195,11 +211,10 @@ def refine_targets(targets: CameraTargets, config: RefineConfig = RefineConfig()
                          float(config.learning_rate * sigma), bound, config.steps)
     final = np.asarray(score_candidates(rotvecs, edges, targets.maps[-1], targets.map_scales[-1], config.batch))
     rotvecs = np.asarray(rotvecs, np.float64)
-    best = int(np.argmax(final))
-    distinct = np.linalg.norm(rotvecs - rotvecs[best], axis=1) > 2.0 * step
-    runner_up = float(final[distinct].max()) if np.any(distinct) else float("nan")
+    best, runner_up = _best_and_runner_up(rotvecs, final, 2.0 * step)
     return SearchOutcome(rotvec=rotvecs[best], score=float(final[best]), runner_up=runner_up,
-                         iterations=config.steps * len(targets.sigmas), candidates=int(len(grid)))
+                         iterations=config.steps * len(targets.sigmas), candidates=int(len(grid)),
+                         finals=rotvecs, final_scores=final.astype(np.float64), separation=2.0 * step)
 
 
 def _check_config(config: RefineConfig) -> None:
@@ -222,6 +237,35 @@ def prepare_refinement(frames: Sequence[CameraFrame], config: RefineConfig = Ref
                          config.use_intensity)
 
 
+def _targets(frames: Sequence[CameraFrame], config: RefineConfig, scene: CameraScene | None) -> CameraTargets:
+    return build_targets(frames, float(np.deg2rad(config.search_deg)), _sigmas(config), config.max_points,
+                         config.orientation_bins, config.use_intensity, config.seed, scene)
+
+
+def _score_at_identity(targets: CameraTargets) -> tuple[float, np.ndarray]:
+    score, per_frame = _camera_score(jnp.eye(3, dtype=jnp.float32), targets.edges, targets.maps[-1],
+                                     targets.map_scales[-1])
+    return float(score), np.asarray(per_frame, np.float64)
+
+
+def alignment_score(frames: Sequence[CameraFrame], config: RefineConfig = RefineConfig(),
+                    scene: CameraScene | None = None) -> tuple[float, np.ndarray]:
+    """The finest-scale alignment score of a camera's frames at their own extrinsics.
+
+    The edge points are selected (and subsampled, seeded) around the given extrinsics by the rule
+    ``refine_rotation`` uses, so the score is a function of the extrinsics alone: the answers of
+    refinements from different starts compare fairly. (The search scores every candidate on the
+    points selected around its start, and a candidate that turns more of them into view gains
+    there, however poorly they align.)
+
+    Args: frames: F CameraFrames of one camera, each with the extrinsic to score; config, scene:
+      as ``refine_rotation``.
+    Returns: (mean over frames, float; per-frame scores, [F] float64).
+    """
+    _check_config(config)
+    return _score_at_identity(_targets(frames, config, prepare_refinement(frames, config) if scene is None else scene))
+
+
 def refine_rotation(frames: Sequence[CameraFrame], config: RefineConfig = RefineConfig(),
                     scene: CameraScene | None = None) -> RefinementResult:
     """Refine the rotation of one camera's extrinsic from its frames, train-free.
@@ -239,17 +283,22 @@ def refine_rotation(frames: Sequence[CameraFrame], config: RefineConfig = Refine
     """
     _check_config(config)
     start = time.perf_counter()
-    targets = build_targets(frames, float(np.deg2rad(config.search_deg)), _sigmas(config), config.max_points,
-                            config.orientation_bins, config.use_intensity, config.seed, scene)
+    scene = prepare_refinement(frames, config) if scene is None else scene
+    targets = _targets(frames, config, scene)
     outcome = refine_targets(targets, config)
-    correction = np.asarray(axis_angle_to_matrix(jnp.asarray(outcome.rotvec, jnp.float32)), np.float64)
-    identity = jnp.eye(3, dtype=jnp.float32)
-    before, frames_before = _camera_score(identity, targets.edges, targets.maps[-1], targets.map_scales[-1])
-    after, frames_after = _camera_score(jnp.asarray(correction, jnp.float32), targets.edges, targets.maps[-1],
-                                        targets.map_scales[-1])
-    refined = np.stack([corrected_extrinsic(correction, frame.lidar_to_camera) for frame in frames])
+    # The refined candidates are ranked by the score at each answer, on the edge points around it
+    # (alignment_score): on the points around the start, an answer that turns more of them into
+    # view gains, however poorly they align.
+    corrections = [np.asarray(axis_angle_to_matrix(jnp.asarray(w, jnp.float32)), np.float64) for w in outcome.finals]
+    at_answers = [[frame._replace(lidar_to_camera=corrected_extrinsic(C, frame.lidar_to_camera)) for frame in frames]
+                  for C in corrections]
+    scored = [alignment_score(answer, config, scene) for answer in at_answers]
+    best, runner_up = _best_and_runner_up(outcome.finals, np.array([score for score, _ in scored]), outcome.separation)
+    correction, (after, frames_after) = corrections[best], scored[best]
+    refined = np.stack([frame.lidar_to_camera for frame in at_answers[best]])
+    before, frames_before = _score_at_identity(targets)
     return RefinementResult(correction=correction, lidar_to_camera=refined, score_before=float(before),
-                            score_after=float(after), runner_up_score=outcome.runner_up,
+                            score_after=float(after), runner_up_score=runner_up,
                             frame_scores_before=np.asarray(frames_before, np.float64),
                             frame_scores_after=np.asarray(frames_after, np.float64), iterations=outcome.iterations,
                             candidates=outcome.candidates, seconds=time.perf_counter() - start)
