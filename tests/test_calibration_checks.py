@@ -51,6 +51,13 @@ def test_a_perfect_method_scores_zero_and_a_biased_one_its_bias():
     summary = idle.summary()
     assert summary["mean_deg"] == pytest.approx(idle.initial_errors_deg.mean())
     assert set(summary) >= {"mean_deg", "median_deg", "p95_deg", "within_1deg", "repeatability", "initial"}
+    trials = summary["per_trial"]
+    np.testing.assert_allclose(trials["calibrated_deg"], idle.errors_deg)
+    np.testing.assert_allclose(trials["initial_deg"], idle.initial_errors_deg)
+    # Each start's rotation vector has the start's angle as its length.
+    np.testing.assert_allclose(np.linalg.norm(trials["start_rotation_vector_deg"], axis=1), idle.initial_errors_deg,
+                               atol=1e-3)
+    assert len(trials["seconds"]) == len(trials["repeatability_deg"]) == 12
 
 
 @pytest.mark.parametrize("deg", [1e-4, 0.01, 0.7, 20.0, 179.9])

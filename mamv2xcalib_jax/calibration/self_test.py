@@ -16,7 +16,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mamv2xcalib_jax.geometry import euler_xyz_to_matrix, rotation_angle
+from mamv2xcalib_jax.geometry import euler_xyz_to_matrix, matrix_to_axis_angle, rotation_angle
 
 THRESHOLDS_DEG = (0.5, 1.0, 2.0)
 
@@ -78,10 +78,16 @@ class SelfTest:
         return rotation_angle_deg(np.swapaxes(self.reference_answer, -1, -2) @ self.answers)
 
     def summary(self) -> dict:
-        """The errors' table at the top level (``mean_deg``, ``within_1deg``, ...), and under
-        "initial" / "calibrated" / "repeatability" the three tables."""
+        """The errors' table at the top level (``mean_deg``, ``within_1deg``, ...), under
+        "initial" / "calibrated" / "repeatability" the three tables, and under "per_trial" each
+        trial's start rotation vector (degrees, camera frame), initial and calibrated error,
+        repeatability and seconds, in trial order."""
+        start_vectors = np.rad2deg(np.asarray(matrix_to_axis_angle(jnp.asarray(self.starts, jnp.float32)), np.float64))
+        per_trial = {"start_rotation_vector_deg": start_vectors.tolist(),
+                     "initial_deg": self.initial_errors_deg.tolist(), "calibrated_deg": self.errors_deg.tolist(),
+                     "repeatability_deg": self.repeatability_deg.tolist(), "seconds": self.seconds.tolist()}
         return {**overall_summary([self]),
-                "reference_start_drift_deg": float(rotation_angle_deg(self.reference_answer))}
+                "reference_start_drift_deg": float(rotation_angle_deg(self.reference_answer)), "per_trial": per_trial}
 
 
 def overall_summary(tests: list[SelfTest]) -> dict:
