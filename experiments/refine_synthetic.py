@@ -1,0 +1,72 @@
+"""Network, then the train-free refinement, on the synthetic test split: the eval's own samples.
+
+Each test frame is calibrated alone (``calibration.camera.calibrate_camera``, the code of
+``mamv2xcalib calibrate``) from the eval's stored perturbation of that frame (the benchmark's
+``perturbations/test_<deg>deg_seed<seed>.json``: R = Rz Ry Rx applied to the camera-frame points,
+the start S of calibrate), once with the network alone and once with the network then the
+refinement from both starts. Prints the table of the eval (total angle: mean, std, median, p95,
+max) for the initial error, the network and network + refinement, and writes the per-frame errors.
+
+Run: ``.venv/bin/python experiments/refine_synthetic.py --run-dir runs/v1s --benchmark DIR
+[--frames N] [--out FILE]`` (the benchmark folder under data_cache/).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+
+import numpy as np
+from tqdm import tqdm
+
+from mamv2xcalib_jax.calibration.camera import Method, calibrate_camera, load_camera
+from mamv2xcalib_jax.calibration.self_test import error_summary, rotation_angle_deg
+from mamv2xcalib_jax.devices import data_mesh
+from mamv2xcalib_jax.experiment import experiment_preset
+from mamv2xcalib_jax.geometry import euler_xyz_to_matrix
+from mamv2xcalib_jax.inference import restore_stage
+from mamv2xcalib_jax.readers import load_frames
+from mamv2xcalib_jax.refinement import RefineConfig
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--run-dir", type=pathlib.Path, required=True)
+    parser.add_argument("--model", default="stage1_20deg")
+    parser.add_argument("--benchmark", type=pathlib.Path, required=True)
+    parser.add_argument("--max-deg", type=float, default=20.0)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--frames", type=int, default=None, help="only the first N test frames")
+    parser.add_argument("--out", type=pathlib.Path, default=None)
+    args = parser.parse_args()
+
+    path = args.benchmark / "perturbations" / f"test_{args.max_deg:g}deg_seed{args.seed}.json"
+    angles = {entry["id"]: entry["angles_deg"] for entry in json.loads(path.read_text())["samples"]}
+    records = [record for record in load_frames(args.benchmark, "test") if record.frame_id in angles]
+    if not records:
+        raise SystemExit(f"no test frame of {args.benchmark} has a perturbation in {path}")
+    records = records[: args.frames]
+    mesh = data_mesh()
+    stage = restore_stage(args.run_dir / args.model, experiment_preset("cpu", 1, []))
+    network, refined = Method((stage,), None), Method((stage,), RefineConfig())
+    errors = {"initial": [], "network": [], "network+refine": []}
+    for record in tqdm(records, desc="test frames", unit="frame"):
+        start = np.asarray(euler_xyz_to_matrix(np.deg2rad(np.asarray(angles[record.frame_id], np.float32))), np.float64)
+        data = load_camera(record.frame_id, [record], stage.config, refined, mesh)
+        errors["initial"].append(float(rotation_angle_deg(start)))
+        for name, method in (("network", network), ("network+refine", refined)):
+            correction = calibrate_camera(data, method, mesh, start).correction
+            errors[name].append(float(rotation_angle_deg(correction @ start)))
+    print(f"| {len(records)} test frames, +-{args.max_deg:g} deg | mean | std | median | p95 | max | <=1 |")
+    print("|---|---:|---:|---:|---:|---:|---:|")
+    for name, values in errors.items():
+        table = error_summary(np.asarray(values))
+        print(f"| {name} | {table['mean_deg']:.2f} | {table['std_deg']:.2f} | {table['median_deg']:.2f} | "
+              f"{table['p95_deg']:.2f} | {table['max_deg']:.2f} | {table['within_1deg']:.0%} |")
+    if args.out is not None:
+        args.out.write_text(json.dumps({"frames": [r.frame_id for r in records], "errors_deg": errors}, indent=1))
+
+
+if __name__ == "__main__":
+    main()
