@@ -54,6 +54,8 @@ def test_frames_of_one_camera_share_one_correction_that_undoes_a_known_perturbat
 def test_the_true_extrinsic_stays_put(streets):
     result = refine_rotation(streets, CONFIG)  # the same shapes as above: compiled once
     assert angle_deg(result.correction) < 0.15
+    # The start competes with the refined candidates: the answer never scores below it.
+    assert result.score_after >= result.score_before
 
 
 def test_the_alignment_score_is_a_function_of_the_extrinsic_that_peaks_at_the_truth(streets):

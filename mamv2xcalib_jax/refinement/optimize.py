@@ -10,7 +10,8 @@
 3. The candidate with the best finest-scale score wins: ``refine_targets`` scores the candidates
    on the edge points selected around the start; ``refine_rotation`` scores each on the points
    around itself (``alignment_score``), so that a candidate gains nothing by turning more edge
-   points into view, and answers from different starts compare fairly.
+   points into view, and answers from different starts compare fairly; there the start itself
+   competes, so the refined extrinsic never scores below it.
 
 The correction R_c is left-multiplied onto the extrinsic, a rotation about the camera centre as in
 the architecture notes (T_init = dT T_LC): R' = R_c R, t' = R_c t. Deterministic: no randomness
@@ -288,15 +289,17 @@ def refine_rotation(frames: Sequence[CameraFrame], config: RefineConfig = Refine
     outcome = refine_targets(targets, config)
     # The refined candidates are ranked by the score at each answer, on the edge points around it
     # (alignment_score): on the points around the start, an answer that turns more of them into
-    # view gains, however poorly they align.
-    corrections = [np.asarray(axis_angle_to_matrix(jnp.asarray(w, jnp.float32)), np.float64) for w in outcome.finals]
+    # view gains, however poorly they align. The start itself competes (its score is
+    # score_before), so the answer never scores below the start.
+    before, frames_before = _score_at_identity(targets)
+    finals = np.concatenate([np.zeros((1, 3)), outcome.finals])
+    corrections = [np.asarray(axis_angle_to_matrix(jnp.asarray(w, jnp.float32)), np.float64) for w in finals]
     at_answers = [[frame._replace(lidar_to_camera=corrected_extrinsic(C, frame.lidar_to_camera)) for frame in frames]
                   for C in corrections]
-    scored = [alignment_score(answer, config, scene) for answer in at_answers]
-    best, runner_up = _best_and_runner_up(outcome.finals, np.array([score for score, _ in scored]), outcome.separation)
+    scored = [(before, frames_before)] + [alignment_score(answer, config, scene) for answer in at_answers[1:]]
+    best, runner_up = _best_and_runner_up(finals, np.array([score for score, _ in scored]), outcome.separation)
     correction, (after, frames_after) = corrections[best], scored[best]
     refined = np.stack([frame.lidar_to_camera for frame in at_answers[best]])
-    before, frames_before = _score_at_identity(targets)
     return RefinementResult(correction=correction, lidar_to_camera=refined, score_before=float(before),
                             score_after=float(after), runner_up_score=runner_up,
                             frame_scores_before=np.asarray(frames_before, np.float64),
