@@ -155,8 +155,7 @@ def ascend(rotvecs: jax.Array, edges: EdgePoints, maps: jax.Array, map_scale: fl
 class SearchOutcome(NamedTuple):
     """What ``refine_targets`` found: rotvec [3] float64, the best correction's rotation vector;
     score and runner_up (see RefinementResult); iterations; candidates; finals: [K, 3] float64,
-    every refined candidate's rotation vector; final_scores: [K] their scores; separation: radians,
-    how far apart two answers must be to count as different (two coarse grid steps)."""
+    every refined candidate's rotation vector."""
 
     rotvec: np.ndarray
     score: float
@@ -164,15 +163,13 @@ class SearchOutcome(NamedTuple):
     iterations: int
     candidates: int
     finals: np.ndarray
-    final_scores: np.ndarray
-    separation: float
 
 
-def _best_and_runner_up(rotvecs: np.ndarray, scores: np.ndarray, separation: float) -> tuple[int, float]:
-    """The best-scoring of K rotation vectors [K, 3] and the best score among those more than
-    ``separation`` (radians) from it (nan if none)."""
+def _best_and_runner_up(rotvecs: np.ndarray, scores: np.ndarray, targets: CameraTargets) -> tuple[int, float]:
+    """The best-scoring of K rotation vectors [K, 3] and the best score among those more than two
+    coarse grid steps (2 ``targets.sigmas[0]``) from it, a different answer (nan if none)."""
     best = int(np.argmax(scores))
-    distinct = np.linalg.norm(rotvecs - rotvecs[best], axis=1) > separation
+    distinct = np.linalg.norm(rotvecs - rotvecs[best], axis=1) > 2.0 * targets.sigmas[0]
     return best, float(scores[distinct].max()) if np.any(distinct) else float("nan")
 
 
@@ -212,10 +209,9 @@ def refine_targets(targets: CameraTargets, config: RefineConfig = RefineConfig()
                          float(config.learning_rate * sigma), bound, config.steps)
     final = np.asarray(score_candidates(rotvecs, edges, targets.maps[-1], targets.map_scales[-1], config.batch))
     rotvecs = np.asarray(rotvecs, np.float64)
-    best, runner_up = _best_and_runner_up(rotvecs, final, 2.0 * step)
+    best, runner_up = _best_and_runner_up(rotvecs, final, targets)
     return SearchOutcome(rotvec=rotvecs[best], score=float(final[best]), runner_up=runner_up,
-                         iterations=config.steps * len(targets.sigmas), candidates=int(len(grid)),
-                         finals=rotvecs, final_scores=final.astype(np.float64), separation=2.0 * step)
+                         iterations=config.steps * len(targets.sigmas), candidates=int(len(grid)), finals=rotvecs)
 
 
 def _check_config(config: RefineConfig) -> None:
@@ -293,11 +289,11 @@ def refine_rotation(frames: Sequence[CameraFrame], config: RefineConfig = Refine
     # score_before), so the answer never scores below the start.
     before, frames_before = _score_at_identity(targets)
     finals = np.concatenate([np.zeros((1, 3)), outcome.finals])
-    corrections = [np.asarray(axis_angle_to_matrix(jnp.asarray(w, jnp.float32)), np.float64) for w in finals]
+    corrections = np.asarray(axis_angle_to_matrix(jnp.asarray(finals, jnp.float32)), np.float64)  # [K+1, 3, 3]
     at_answers = [[frame._replace(lidar_to_camera=corrected_extrinsic(C, frame.lidar_to_camera)) for frame in frames]
                   for C in corrections]
     scored = [(before, frames_before)] + [alignment_score(answer, config, scene) for answer in at_answers[1:]]
-    best, runner_up = _best_and_runner_up(finals, np.array([score for score, _ in scored]), outcome.separation)
+    best, runner_up = _best_and_runner_up(finals, np.array([score for score, _ in scored]), targets)
     correction, (after, frames_after) = corrections[best], scored[best]
     refined = np.stack([frame.lidar_to_camera for frame in at_answers[best]])
     return RefinementResult(correction=correction, lidar_to_camera=refined, score_before=float(before),
