@@ -66,7 +66,8 @@ def final_prediction(output: Any) -> jax.Array:
     return output.quaternions[-1] if hasattr(output, "quaternions") else output.quaternion
 
 
-FUSIONS = ("last", "mean", "profile")
+_FUSION_LABELS = {"last": ", last frame", "mean": ", mean of T frames", "profile": ", solver on T frames' profiles"}
+FUSIONS = tuple(_FUSION_LABELS)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -215,8 +216,6 @@ def restore_stage(path: Path, eval_config: ExperimentConfig, which: str = "best"
     stage = CascadeStage(label, build_model(trained.model, trained.train.stage), variables, config)
     return stage if fusion is None else fused_stage(stage, fusion)
 
-
-_FUSION_LABELS = {"last": ", last frame", "mean": ", mean of T frames", "profile": ", solver on T frames' profiles"}
 
 
 def fused_stage(stage: CascadeStage, fusion: str) -> CascadeStage:
