@@ -49,14 +49,14 @@ def main() -> None:
     records = records[: args.frames]
     mesh = data_mesh()
     stage = restore_stage(args.run_dir / args.model, experiment_preset("cpu", 1, []))
-    network, refined = Method((stage,), None), Method((stage,), RefineConfig())
+    method = Method((stage,), RefineConfig())
     errors = {"initial": [], "network": [], "network+refine": []}
     for record in tqdm(records, desc="test frames", unit="frame"):
         start = np.asarray(euler_xyz_to_matrix(np.deg2rad(np.asarray(angles[record.frame_id], np.float32))), np.float64)
-        data = load_camera(record.frame_id, [record], stage.config, refined, mesh)
-        errors["initial"].append(float(rotation_angle_deg(start)))
-        for name, method in (("network", network), ("network+refine", refined)):
-            correction = calibrate_camera(data, method, mesh, start).correction
+        data = load_camera(record.frame_id, [record], stage.config, method, mesh)
+        result = calibrate_camera(data, method, mesh, start)  # .network: the estimate before refinement
+        for name, correction in (("initial", np.eye(3)), ("network", result.network.correction),
+                                 ("network+refine", result.correction)):
             errors[name].append(float(rotation_angle_deg(correction @ start)))
     print(f"| {len(records)} test frames, +-{args.max_deg:g} deg | mean | std | median | p95 | max | <=1 |")
     print("|---|---:|---:|---:|---:|---:|---:|")

@@ -1,5 +1,5 @@
 """Refinement from starts around the reference: where does it end, with what score?"""
-import sys, numpy as np, jax.numpy as jnp
+import pathlib, sys, numpy as np, jax.numpy as jnp
 from mamv2xcalib_jax.readers import load_frames
 from mamv2xcalib_jax.refinement import RefineConfig, frame_from_record, prepare_refinement, refine_rotation
 from mamv2xcalib_jax.readers.calibration import corrected_extrinsic
@@ -9,8 +9,7 @@ root = "../shared/data/real/pjlab_opencalib/lidar2camera/"
 rng = np.random.default_rng(1)
 cfg = RefineConfig()
 for sub in sys.argv[1:]:
-    recs = load_frames(root + sub, "all") if False else load_frames(__import__('pathlib').Path(root + sub), None)
-    frames = [frame_from_record(r) for r in recs]
+    frames = [frame_from_record(r) for r in load_frames(pathlib.Path(root + sub))]
     scene = prepare_refinement(frames, cfg)
     starts = [np.zeros(3)] + [v / np.linalg.norm(v) * np.deg2rad(a) for a, v in zip([4, 6, 8, 10, 12, 8], rng.normal(size=(6, 3)))]
     for w in starts:
