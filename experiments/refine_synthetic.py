@@ -4,8 +4,9 @@ Each test frame is calibrated alone (``calibration.camera.calibrate_camera``, th
 ``mamv2xcalib calibrate``) from the eval's stored perturbation of that frame (the benchmark's
 ``perturbations/test_<deg>deg_seed<seed>.json``: R = Rz Ry Rx applied to the camera-frame points,
 the start S of calibrate), once with the network alone and once with the network then the
-refinement from both starts. Prints the table of the eval (total angle: mean, std, median, p95,
-max) for the initial error, the network and network + refinement, and writes the per-frame errors.
+refinement from both starts. Prints the eval's table (``metrics.format_table``: total, roll,
+pitch, yaw; median, p95, max) and the share within 1 deg for the initial error, the network and
+network + refinement, and writes the per-frame errors.
 
 Run: ``.venv/bin/python experiments/refine_synthetic.py --run-dir runs/v1s --benchmark DIR
 [--frames N] [--out FILE]`` (the benchmark folder under data_cache/).
@@ -21,11 +22,12 @@ import numpy as np
 from tqdm import tqdm
 
 from mamv2xcalib_jax.calibration.camera import Method, calibrate_camera, load_camera
-from mamv2xcalib_jax.calibration.self_test import error_summary, rotation_angle_deg
+from mamv2xcalib_jax.calibration.self_test import rotation_angle_deg
 from mamv2xcalib_jax.devices import data_mesh
 from mamv2xcalib_jax.experiment import experiment_preset
-from mamv2xcalib_jax.geometry import euler_xyz_to_matrix
+from mamv2xcalib_jax.geometry import euler_xyz_to_matrix, matrix_to_roll_pitch_yaw
 from mamv2xcalib_jax.inference import restore_stage
+from mamv2xcalib_jax.metrics import format_table, summarize
 from mamv2xcalib_jax.readers import load_frames
 from mamv2xcalib_jax.refinement import RefineConfig
 
@@ -50,22 +52,28 @@ def main() -> None:
     mesh = data_mesh()
     stage = restore_stage(args.run_dir / args.model, experiment_preset("cpu", 1, []))
     method = Method((stage,), RefineConfig())
-    errors = {"initial": [], "network": [], "network+refine": []}
+    residuals = {"initial": [], "network": [], "network+refine": []}  # C S per frame: identity when exact
     for record in tqdm(records, desc="test frames", unit="frame"):
         start = np.asarray(euler_xyz_to_matrix(np.deg2rad(np.asarray(angles[record.frame_id], np.float32))), np.float64)
         data = load_camera(record.frame_id, [record], stage.config, method, mesh)
         result = calibrate_camera(data, method, mesh, start)  # .network: the estimate before refinement
         for name, correction in (("initial", np.eye(3)), ("network", result.network.correction),
                                  ("network+refine", result.correction)):
-            errors[name].append(float(rotation_angle_deg(correction @ start)))
-    print(f"| {len(records)} test frames, +-{args.max_deg:g} deg | mean | std | median | p95 | max | <=1 |")
-    print("|---|---:|---:|---:|---:|---:|---:|")
+            residuals[name].append(correction @ start)
+    errors = {}
+    for name, matrices in residuals.items():
+        matrices = np.stack(matrices)
+        rpy = np.asarray(matrix_to_roll_pitch_yaw(matrices.astype(np.float32)), np.float64)
+        roll, pitch, yaw = np.abs(np.rad2deg(np.moveaxis(rpy, -1, 0)))
+        errors[name] = {"total": rotation_angle_deg(matrices), "roll": roll, "pitch": pitch, "yaw": yaw}
+    print(f"{len(records)} test frames, +-{args.max_deg:g} deg")
+    print(format_table([(name, summarize(values)) for name, values in errors.items()]))
     for name, values in errors.items():
-        table = error_summary(np.asarray(values))
-        print(f"| {name} | {table['mean_deg']:.2f} | {table['std_deg']:.2f} | {table['median_deg']:.2f} | "
-              f"{table['p95_deg']:.2f} | {table['max_deg']:.2f} | {table['within_1deg']:.0%} |")
+        print(f"{name}: {np.mean(values['total'] <= 1.0):.0%} within 1 deg")
     if args.out is not None:
-        args.out.write_text(json.dumps({"frames": [r.frame_id for r in records], "errors_deg": errors}, indent=1))
+        args.out.write_text(json.dumps({"frames": [r.frame_id for r in records],
+                                        "errors_deg": {name: values["total"].tolist() for name, values in errors.items()}},
+                                       indent=1))
 
 
 if __name__ == "__main__":
