@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from mamv2xcalib_jax.geometry.rotations import euler_xyz_to_matrix
-from mamv2xcalib_jax.refinement.optimize import RefineConfig, alignment_score, refine_rotation, search_grid
+from mamv2xcalib_jax.refinement.optimize import (RefineConfig, _distinct_best, alignment_score, refine_rotation,
+                                                 search_grid)
 from tests.fixtures_data import OPENCALIB, requires_real_data
 from tests.fixtures_refinement import rotated_start, street_frame
 
@@ -34,6 +35,21 @@ def test_search_grid_is_symmetric_and_holds_zero():
     assert grid.shape == (5 * 5 * 3, 3)
     assert np.any(np.all(grid == 0, axis=1))
     np.testing.assert_allclose(np.unique(grid[:, 2]), [-0.08, 0.0, 0.08], atol=1e-7)
+
+
+def test_the_start_is_always_refined_and_the_other_starts_are_distinct():
+    grid = search_grid(0.1, 0.05, 0.05)  # 125 points, step 0.05
+    zero = int(np.flatnonzero(~grid.any(axis=1))[0])
+    scores = -np.linalg.norm(grid - [0.1, 0.1, 0.0], axis=1)  # best at a corner, the start scores low
+    chosen = _distinct_best(grid, scores, 4, np.full(3, 0.075), first=zero)
+    assert chosen[0] == zero and len(chosen) == 4
+    np.testing.assert_allclose(grid[chosen[1]], [0.1, 0.1, 0.0], atol=1e-7)
+    # Every pair of kept points differs by more than the separation on some axis.
+    kept = grid[chosen]
+    gaps = np.abs(kept[:, None] - kept[None]).max(-1)
+    assert np.all(gaps[~np.eye(4, dtype=bool)] > 0.075)
+    # Without a first, the best four distinct points, the start not among them.
+    assert zero not in _distinct_best(grid, scores, 4, np.full(3, 0.075))
 
 
 def test_frames_of_one_camera_share_one_correction_that_undoes_a_known_perturbation(streets):

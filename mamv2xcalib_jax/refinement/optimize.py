@@ -4,9 +4,9 @@
    widened by focal / half-diagonal, the roll that moves the image corners as far as one pitch or
    yaw step moves the centre) is scored at the coarsest scale with ``jax.lax.map`` over batches
    of candidates; the best few distinct ones are kept.
-2. Refinement: from each kept candidate, Adam (optax) ascends the score on each scale in turn,
-   coarse to fine, the step size tied to the scale, the correction kept within the search box
-   (one coarse step beyond it).
+2. Refinement: from each kept candidate and from the start itself, Adam (optax) ascends the
+   score on each scale in turn, coarse to fine, the step size tied to the scale, the correction
+   kept within the search box (one coarse step beyond it).
 3. The candidate with the best finest-scale score wins: ``refine_targets`` scores the candidates
    on the edge points selected around the start; ``refine_rotation`` scores each on the points
    around itself (``alignment_score``), so that a candidate gains nothing by turning more edge
@@ -49,7 +49,7 @@ class RefineConfig:
         grid step equal to it. None: from the data (``targets.default_sigmas``).
       steps: Adam steps per scale.
       learning_rate: Adam step size as a fraction of each scale's sigma.
-      keep: candidates kept from the search for gradient refinement.
+      keep: candidates kept from the search for gradient refinement (the start among them).
       max_points: edge points per frame.
       search_points: the leading (random) share of them scored in the search.
       orientation_bins: orientation channels matched between image and LiDAR edges (1: none).
@@ -62,7 +62,7 @@ class RefineConfig:
     sigmas_deg: tuple[float, ...] | None = None
     steps: int = 40
     learning_rate: float = 0.25
-    keep: int = 16
+    keep: int = 32
     max_points: int = 4096
     search_points: int = 1024
     orientation_bins: int = 4
@@ -109,10 +109,12 @@ def search_grid(search: float, step: float, roll_step: float) -> np.ndarray:
     return np.array(list(itertools.product(axis(step), axis(step), axis(roll_step))), np.float32).reshape(-1, 3)
 
 
-def _distinct_best(rotvecs: np.ndarray, scores: np.ndarray, keep: int, separation: np.ndarray) -> np.ndarray:
+def _distinct_best(rotvecs: np.ndarray, scores: np.ndarray, keep: int, separation: np.ndarray,
+                   first: int | None = None) -> np.ndarray:
     """Indices of up to ``keep`` best-scoring rotation vectors, greedily skipping any within
-    ``separation`` ([3], per axis) of one already kept."""
-    chosen = []
+    ``separation`` ([3], per axis) of one already kept; ``first``, if given, is kept first
+    whatever its score."""
+    chosen = [] if first is None else [first]
     for index in np.argsort(-scores):
         if all(np.any(np.abs(rotvecs[index] - rotvecs[c]) > separation) for c in chosen):
             chosen.append(index)
@@ -196,7 +198,10 @@ def refine_targets(targets: CameraTargets, config: RefineConfig = RefineConfig()
                             edges.weights[:, leading], edges.intrinsics)
         scores = np.asarray(score_candidates(jnp.asarray(grid), subset, targets.maps[0], targets.map_scales[0], config.batch))
         separation = 1.5 * np.array([step, step, roll_step])
-        starts = grid[_distinct_best(grid, scores, config.keep, separation)]
+        # The start (where the network or the user puts the answer) is always refined, whatever
+        # its coarse score: the best grid points may all lie in one wrong basin.
+        zero = int(np.flatnonzero(~grid.any(axis=1))[0])
+        starts = grid[_distinct_best(grid, scores, config.keep, separation, first=zero)]
     else:
         grid = np.zeros((1, 3), np.float32)
         starts = grid
