@@ -18,16 +18,16 @@ import argparse
 import json
 import pathlib
 
+import jax.numpy as jnp
 import numpy as np
 from tqdm import tqdm
 
 from mamv2xcalib_jax.calibration.camera import Method, calibrate_camera, load_camera
-from mamv2xcalib_jax.calibration.self_test import rotation_angle_deg
 from mamv2xcalib_jax.devices import data_mesh
 from mamv2xcalib_jax.experiment import experiment_preset
-from mamv2xcalib_jax.geometry import euler_xyz_to_matrix, matrix_to_roll_pitch_yaw
+from mamv2xcalib_jax.geometry import euler_xyz_to_matrix, matrix_to_quaternion
 from mamv2xcalib_jax.inference import restore_stage
-from mamv2xcalib_jax.metrics import format_table, summarize
+from mamv2xcalib_jax.metrics import format_table, rotation_errors, summarize
 from mamv2xcalib_jax.readers import load_frames
 from mamv2xcalib_jax.refinement import RefineConfig
 
@@ -52,20 +52,21 @@ def main() -> None:
     mesh = data_mesh()
     stage = restore_stage(args.run_dir / args.model, experiment_preset("cpu", 1, []))
     method = Method((stage,), RefineConfig())
-    residuals = {"initial": [], "network": [], "network+refine": []}  # C S per frame: identity when exact
+    corrections = {"initial": [], "network": [], "network+refine": []}  # C per frame; the truth is S^T
+    truths = []
     for record in tqdm(records, desc="test frames", unit="frame"):
         start = np.asarray(euler_xyz_to_matrix(np.deg2rad(np.asarray(angles[record.frame_id], np.float32))), np.float64)
         data = load_camera(record.frame_id, [record], stage.config, method, mesh)
         result = calibrate_camera(data, method, mesh, start)  # .network: the estimate before refinement
+        truths.append(start.T)
         for name, correction in (("initial", np.eye(3)), ("network", result.network.correction),
                                  ("network+refine", result.correction)):
-            residuals[name].append(correction @ start)
-    errors = {}
-    for name, matrices in residuals.items():
-        matrices = np.stack(matrices)
-        rpy = np.asarray(matrix_to_roll_pitch_yaw(matrices.astype(np.float32)), np.float64)
-        roll, pitch, yaw = np.abs(np.rad2deg(np.moveaxis(rpy, -1, 0)))
-        errors[name] = {"total": rotation_angle_deg(matrices), "roll": roll, "pitch": pitch, "yaw": yaw}
+            corrections[name].append(correction)
+    # The eval's own errors (metrics.rotation_errors), read from R(C) R(S^T)^T = C S.
+    quaternion = lambda matrices: matrix_to_quaternion(jnp.asarray(np.stack(matrices), jnp.float32))  # noqa: E731
+    errors = {name: {key: np.asarray(value, np.float64) for key, value in
+                     rotation_errors(quaternion(matrices), quaternion(truths)).items()}
+              for name, matrices in corrections.items()}
     print(f"{len(records)} test frames, +-{args.max_deg:g} deg")
     print(format_table([(name, summarize(values)) for name, values in errors.items()]))
     for name, values in errors.items():
