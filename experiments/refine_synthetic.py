@@ -3,13 +3,14 @@
 Each test frame is calibrated alone (``calibration.camera.calibrate_camera``, the code of
 ``mamv2xcalib calibrate``) from the eval's stored perturbation of that frame (the benchmark's
 ``perturbations/test_<deg>deg_seed<seed>.json``: R = Rz Ry Rx applied to the camera-frame points,
-the start S of calibrate), once with the network alone and once with the network then the
-refinement from both starts. Prints the eval's table (``metrics.format_table``: total, roll,
-pitch, yaw; median, p95, max) and the share within 1 deg for the initial error, the network and
-network + refinement, and writes the per-frame errors.
+the start S of calibrate): the network (``--network-passes`` passes, 2 by default as calibrate
+with the refinement), then the refinement from each pass's estimate and from the start. Prints the
+eval's table (``metrics.format_table``: total, roll, pitch, yaw; median, p95, max) and the share
+within 1 deg for the initial error, each network pass and network + refinement, and writes the
+per-frame errors.
 
 Run: ``.venv/bin/python experiments/refine_synthetic.py --run-dir runs/v1s --benchmark DIR
-[--frames N] [--out FILE]`` (the benchmark folder under data_cache/).
+[--frames N] [--out FILE] [--refine-set FIELD=VALUE ...]`` (the benchmark folder under data_cache/).
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ import numpy as np
 from tqdm import tqdm
 
 from mamv2xcalib_jax.calibration.camera import Method, calibrate_camera, load_camera
+from mamv2xcalib_jax.config import override
 from mamv2xcalib_jax.devices import data_mesh
 from mamv2xcalib_jax.experiment import experiment_preset
 from mamv2xcalib_jax.geometry import euler_xyz_to_matrix, matrix_to_quaternion
@@ -41,6 +43,10 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--frames", type=int, default=None, help="only the first N test frames")
     parser.add_argument("--out", type=pathlib.Path, default=None)
+    parser.add_argument("--network-passes", type=int, default=2,
+                        help="as calibrate's (its default with --refine); a row for every pass")
+    parser.add_argument("--refine-set", nargs="*", default=[], metavar="FIELD=VALUE",
+                        help="RefineConfig overrides, as calibrate's, e.g. search_deg=12")
     args = parser.parse_args()
 
     path = args.benchmark / "perturbations" / f"test_{args.max_deg:g}deg_seed{args.seed}.json"
@@ -51,16 +57,16 @@ def main() -> None:
     records = records[: args.frames]
     mesh = data_mesh()
     stage = restore_stage(args.run_dir / args.model, experiment_preset("cpu", 1, []))
-    method = Method((stage,), RefineConfig())
-    corrections = {"initial": [], "network": [], "network+refine": []}  # C per frame; the truth is S^T
+    method = Method((stage,), override(RefineConfig(), args.refine_set), network_passes=args.network_passes)
+    passes = ["network"] + [f"network pass {k}" for k in range(2, args.network_passes + 1)]
+    corrections = {name: [] for name in ["initial", *passes, "network+refine"]}  # C per frame; the truth is S^T
     truths = []
     for record in tqdm(records, desc="test frames", unit="frame"):
         start = np.asarray(euler_xyz_to_matrix(np.deg2rad(np.asarray(angles[record.frame_id], np.float32))), np.float64)
         data = load_camera(record.frame_id, [record], stage.config, method, mesh)
-        result = calibrate_camera(data, method, mesh, start)  # .network: the estimate before refinement
+        result = calibrate_camera(data, method, mesh, start)  # .passes: the estimates before refinement
         truths.append(start.T)
-        for name, correction in (("initial", np.eye(3)), ("network", result.network.correction),
-                                 ("network+refine", result.correction)):
+        for name, correction in zip(corrections, [np.eye(3), *(p.correction for p in result.passes), result.correction]):
             corrections[name].append(correction)
     # The eval's own errors (metrics.rotation_errors), read from R(C) R(S^T)^T = C S.
     quaternion = lambda matrices: matrix_to_quaternion(jnp.asarray(np.stack(matrices), jnp.float32))  # noqa: E731

@@ -1,7 +1,10 @@
 """One camera's loaded data: the halves of the consistency check come from what is loaded, and the
 refinement's per-camera preprocessing is made once for all calibrations of the camera."""
 
+from types import SimpleNamespace
+
 import numpy as np
+import pytest
 
 from mamv2xcalib_jax.calibration import camera
 from mamv2xcalib_jax.calibration.camera import CameraData, Method, calibrate_camera, camera_halves
@@ -27,10 +30,10 @@ def test_the_refinement_preprocessing_is_made_once_per_camera(monkeypatch):
 
     def prepare(frames, config):
         prepared.append(list(frames))
-        return f"scene{len(prepared)}"
+        return SimpleNamespace(name=f"scene{len(prepared)}", sigmas=(0.02,))
 
     def refine(frames, config, scene):
-        scenes.append(scene)
+        scenes.append(scene.name)
         return RefinementResult(np.eye(3), np.stack([f.lidar_to_camera for f in frames]), 0.0, 0.0, float("nan"),
                                 np.zeros(1), np.zeros(1), 0, 0, 0.0)
 
@@ -61,7 +64,7 @@ def test_network_then_refinement_keeps_the_start_whose_refinement_aligns_better(
                                 float("nan"), np.zeros(1), np.zeros(1), 0, 0, 0.0)
 
     network_correction = {}
-    monkeypatch.setattr(camera, "prepare_refinement", lambda frames, config: "scene")
+    monkeypatch.setattr(camera, "prepare_refinement", lambda frames, config: SimpleNamespace(sigmas=(0.02,)))
     monkeypatch.setattr(camera, "refine_rotation", refine)
     monkeypatch.setattr(camera, "calibrate", lambda stages, batches, mesh, rotation, progress: Calibration(
         network_correction["C"], network_correction["C"][None], np.zeros(1), np.zeros(1)))
@@ -81,3 +84,63 @@ def test_network_then_refinement_keeps_the_start_whose_refinement_aligns_better(
     both = calibrate_camera(data, Method(("stage",), RefineConfig()), None, start)
     np.testing.assert_allclose(both.correction, start.T, atol=1e-12)
     assert both.refinement_start == "network"
+
+
+def test_network_passes_compose_and_each_new_estimate_is_a_refinement_start(monkeypatch):
+    """A stand-in network that removes half of the error it is given: after k passes a start's
+    error is 2^-k of itself, each pass's correction relative to the start. With the refinement
+    (stand-in: stays put, scores closeness to the true extrinsic, the identity) every pass's
+    estimate is a start, the best kept, and a pass that repeats an earlier estimate is not
+    refined again."""
+    from mamv2xcalib_jax.calibration.network_estimate import Calibration
+    from mamv2xcalib_jax.geometry import axis_angle_to_matrix, matrix_to_axis_angle
+
+    def rotation_of(vector):
+        return np.asarray(axis_angle_to_matrix(np.asarray(vector, np.float32)), np.float64)
+
+    halving = {"on": True}
+
+    def network(stages, batches, mesh, rotation, progress):
+        residual = np.asarray(matrix_to_axis_angle(np.asarray(rotation, np.float32)), np.float64)
+        C = rotation_of(-0.5 * residual if halving["on"] else np.zeros(3))
+        return Calibration(C, np.stack([C, C]), np.zeros(2), np.zeros(2))
+
+    refined = []
+
+    def refine(frames, config, scene):
+        R = frames[0].lidar_to_camera[:3, :3]
+        refined.append(R)
+        score = -float(np.arccos(np.clip((np.trace(R) - 1) / 2, -1, 1)))
+        return RefinementResult(np.eye(3), np.stack([f.lidar_to_camera for f in frames]), score, score,
+                                float("nan"), np.zeros(1), np.zeros(1), 0, 0, 0.0)
+
+    monkeypatch.setattr(camera, "calibrate", network)
+    monkeypatch.setattr(camera, "prepare_refinement", lambda frames, config: SimpleNamespace(sigmas=(np.deg2rad(1.0),)))
+    monkeypatch.setattr(camera, "refine_rotation", refine)
+    data = CameraData("cam", ["record"], [], [CameraFrame(np.zeros((8, 8)), np.zeros((1, 3)), np.eye(3), np.eye(4))], [])
+    start = rotation_of([0.2, -0.1, 0.05])
+
+    result = calibrate_camera(data, Method(("stage",), network_passes=3), None, start)
+    for k, estimate in enumerate(result.passes, 1):
+        np.testing.assert_allclose(estimate.correction @ start, rotation_of(2.0 ** -k * np.array([0.2, -0.1, 0.05])),
+                                   atol=1e-6)
+        np.testing.assert_allclose(estimate.per_sample, np.stack([estimate.correction] * 2), atol=1e-12)
+    assert result.network is result.passes[-1] and result.refinement is None
+    np.testing.assert_allclose(result.correction, result.passes[-1].correction, atol=1e-12)
+
+    result = calibrate_camera(data, Method(("stage",), RefineConfig(), network_passes=2), None, start)
+    assert set(result.refinement_scores) == {"network", "network pass 2", "start"}
+    assert result.refinement_start == "network pass 2" and len(refined) == 3
+    np.testing.assert_allclose(result.correction, result.passes[1].correction, atol=1e-12)
+
+    halving["on"] = False  # a network that leaves its start where it is: pass 2 repeats pass 1
+    refined.clear()
+    result = calibrate_camera(data, Method(("stage",), RefineConfig(), refine_start="network", network_passes=2),
+                              None, start)
+    assert set(result.refinement_scores) == {"network"} and len(refined) == 1
+    assert len(result.passes) == 2
+
+
+def test_network_passes_must_be_positive():
+    with pytest.raises(ValueError, match="network_passes"):
+        Method(refine=RefineConfig(), network_passes=0)

@@ -4,7 +4,11 @@ then the train-free refinement (optional), from a given start extrinsic.
 With both, the refinement runs from the cascade's estimate and, unless ``refine_start="network"``,
 also from the start extrinsic itself, and keeps the answer with the better alignment score: a
 network that moves a nearly calibrated camera away (a bias on images unlike its training data)
-then costs a second refinement instead of the answer.
+then costs a second refinement instead of the answer. ``network_passes`` > 1 runs the cascade
+again from its own estimate; the refinement then also starts from each pass's estimate. On frames
+unlike its training data the network's error grows with the error it is given, so a second pass
+often lands where the refinement's search reaches the truth, and sometimes farther away: the
+alignment score, not the pass, decides.
 
 Convention: a camera's frames carry their nominal LiDAR -> camera extrinsics T_i (p_cam = R p + t).
 A start rotation S (the identity for a real calibration; a known perturbation in the self-test)
@@ -25,6 +29,7 @@ import numpy as np
 from jax.sharding import Mesh
 
 from mamv2xcalib_jax.calibration.network_estimate import Calibration, calibrate
+from mamv2xcalib_jax.calibration.self_test import rotation_angle_deg
 from mamv2xcalib_jax.experiment import ExperimentConfig
 from mamv2xcalib_jax.inference import CascadeStage
 from mamv2xcalib_jax.pipeline.loader import BatchLoader
@@ -45,17 +50,22 @@ class Method:
     the refinement from the cascade's estimate (or from the start extrinsic without a cascade).
     ``refine_start`` (with both): "both" also refines from the start extrinsic and keeps the
     better score (``refinement.alignment_score``: a function of the answer alone, so the two
-    compare fairly); "network" only from the cascade's estimate."""
+    compare fairly); "network" only from the cascade's estimate. ``network_passes``: the cascade
+    runs this many times, each from the previous pass's estimate (the network's answer is the
+    last); with the refinement, each pass's estimate is a start of its own."""
 
     stages: tuple[CascadeStage, ...] = ()
     refine: RefineConfig | None = None
     refine_start: str = "both"
+    network_passes: int = 1
 
     def __post_init__(self) -> None:
         if not self.stages and self.refine is None:
             raise ValueError("a calibration needs trained models (--models), the refinement (--refine), or both")
         if self.refine_start not in REFINE_STARTS:
             raise ValueError(f"refine_start must be one of {REFINE_STARTS}, got {self.refine_start!r}")
+        if self.network_passes < 1:
+            raise ValueError(f"network_passes must be at least 1, got {self.network_passes}")
 
     @property
     def name(self) -> str:
@@ -82,19 +92,21 @@ class CameraData:
 @dataclasses.dataclass
 class CameraResult:
     """correction: [3, 3] C (see the module docstring); network: the cascade's per-frame estimates
-    (None without a cascade); refinement: the kept refinement's result (None without);
-    refinement_scores: the final score of the refinement from each start it ran from ("network",
-    "start"); seconds: wall time."""
+    (None without a cascade; its correction, like every pass's in ``passes``, relative to the start);
+    refinement: the kept refinement's result (None without); refinement_scores: the final score of
+    the refinement from each start it ran from ("network", "network pass 2", ..., "start"; a pass
+    whose estimate repeats an earlier start is not refined again); seconds: wall time."""
 
     correction: np.ndarray
     network: Calibration | None
     refinement: RefinementResult | None
     seconds: float
     refinement_scores: dict[str, float] = dataclasses.field(default_factory=dict)
+    passes: list[Calibration] = dataclasses.field(default_factory=list)
 
     @property
     def refinement_start(self) -> str | None:
-        """The start the kept refinement ran from ("network" or "start"; None without one)."""
+        """The start the kept refinement ran from (a key of ``refinement_scores``; None without one)."""
         if not self.refinement_scores:
             return None
         return max(self.refinement_scores, key=self.refinement_scores.get)
@@ -147,29 +159,54 @@ def _with_batches(name: str, usable: list[FrameRecord], frames: list[CameraFrame
     return CameraData(name, usable, batches, frames, skipped)
 
 
+def cascade_passes(data: CameraData, method: Method, mesh: Mesh | None, start: np.ndarray,
+                   progress: bool = False) -> list[Calibration]:
+    """The cascade run ``method.network_passes`` times, each from the previous estimate. start: [3, 3].
+    Returns one Calibration per pass, its correction (and per-sample corrections) composed with the
+    earlier passes', so each is relative to ``start``."""
+    passes, total = [], np.eye(3)
+    for _ in range(method.network_passes):
+        network = calibrate(method.stages, data.batches, mesh, rotation=total @ start, progress=progress)
+        passes.append(dataclasses.replace(network, correction=network.correction @ total,
+                                          per_sample=np.einsum("nij,jk->nik", network.per_sample, total)))
+        total = passes[-1].correction
+    return passes
+
+
+def _refinement_starts(method: Method, passes: list[Calibration], separation_deg: float) -> dict[str, np.ndarray]:
+    """Label -> start correction [3, 3] of each refinement: each pass's estimate (or the start
+    without a cascade), then the start itself with ``refine_start="both"``; a start within
+    ``separation_deg`` of an earlier one is left out (its search would cover the same grid)."""
+    candidates = [("network" if i == 0 else f"network pass {i + 1}", p.correction) for i, p in enumerate(passes)]
+    if not passes or method.refine_start == "both":
+        candidates.append(("start", np.eye(3)))
+    starts = {}
+    for label, correction in candidates:
+        if all(rotation_angle_deg(correction.T @ other) > separation_deg for other in starts.values()):
+            starts[label] = correction
+    return starts
+
+
 def calibrate_camera(data: CameraData, method: Method, mesh: Mesh | None, start: np.ndarray | None = None,
                      progress: bool = False) -> CameraResult:
     """Calibrate one camera from the start rotation ``start`` [3, 3] (default: the identity)."""
     began = time.perf_counter()
     start = np.eye(3) if start is None else np.asarray(start, np.float64)
-    correction, network, refinement, scores = np.eye(3), None, None, {}
-    if method.stages:
-        network = calibrate(method.stages, data.batches, mesh, rotation=start, progress=progress)
-        correction = network.correction
+    passes = cascade_passes(data, method, mesh, start, progress) if method.stages else []
+    network = passes[-1] if passes else None
+    correction, refinement, scores = (np.eye(3) if network is None else network.correction), None, {}
     if method.refine is not None:
         if method.refine not in data.scenes:
             data.scenes[method.refine] = prepare_refinement(data.frames, method.refine)
-        starts = {"network": correction} if method.stages else {"start": correction}
-        if method.stages and method.refine_start == "both":
-            starts["start"] = np.eye(3)
+        scene = data.scenes[method.refine]
         best = None
-        for label, initial in starts.items():
+        for label, initial in _refinement_starts(method, passes, np.rad2deg(scene.sigmas[0])).items():
             frames = [frame._replace(lidar_to_camera=corrected_extrinsic(initial @ start, frame.lidar_to_camera))
                       for frame in data.frames]
-            candidate = refine_rotation(frames, method.refine, data.scenes[method.refine])
+            candidate = refine_rotation(frames, method.refine, scene)
             scores[label] = candidate.score_after
             if best is None or candidate.score_after > best[1].score_after:
                 best = (initial, candidate)
         initial, refinement = best
         correction = refinement.correction @ initial
-    return CameraResult(correction, network, refinement, time.perf_counter() - began, scores)
+    return CameraResult(correction, network, refinement, time.perf_counter() - began, scores, passes)

@@ -30,6 +30,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--refine-start", default="both", choices=("both", "network"),
                         help="with --models and --refine: refine from the network's estimate and from the given "
                              "extrinsic and keep the better alignment score (both), or only from the estimate")
+    parser.add_argument("--network-passes", type=int, default=None, metavar="N",
+                        help="run the cascade N times, each from its previous estimate; with --refine each pass's "
+                             "estimate is also a refinement start (default: 2 with --refine, 1 without)")
     parser.add_argument("--refine-set", nargs="*", default=[], metavar="FIELD=VALUE",
                         help="RefineConfig overrides, e.g. search_deg=3 steps=60")
     parser.add_argument("--split", default=None, help="only this split of the data (default: all frames)")
@@ -96,7 +99,8 @@ def run(args: argparse.Namespace) -> int:
         config = stages[0].config
     refine = override(RefineConfig(), args.refine_set) if args.refine or args.refine_set else None
     try:
-        method = Method(stages, refine, args.refine_start)
+        passes = args.network_passes if args.network_passes is not None else (2 if refine is not None else 1)
+        method = Method(stages, refine, args.refine_start, passes)
     except ValueError as error:
         raise SystemExit(str(error)) from None
     out_dir = args.out or args.run_dir / "calibration"
@@ -163,7 +167,7 @@ def run(args: argparse.Namespace) -> int:
         overall_test = overall_summary(list(self_tests.values()))
         (out_dir / "self_test.json").write_text(json.dumps(
             {"max_deg": args.self_test, "trials": args.trials, "seed": args.seed, "method": method.name,
-             "cameras": per_camera, "overall": overall_test}, indent=2))
+             "network_passes": method.network_passes if method.stages else None, "cameras": per_camera, "overall": overall_test}, indent=2))
         print(format_summary(per_camera, overall_test, args.self_test, method.name))
         print(f"wrote {out_dir / 'self_test.json'}")
     print(f"wrote {summary_path}; verdict {overall}")
