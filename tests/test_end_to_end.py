@@ -58,6 +58,9 @@ def test_train_then_eval_writes_the_table_json_and_one_csv_row_per_sample(tiny_b
     (camera, entry), = result["cameras"].items()
     assert code == {"ok": 0, "uncertain": 3, "failed": 4}[entry["confidence"]["verdict"]]
     assert entry["confidence"]["frames"] == len(frames) and entry["confidence"]["checks"]["stability_deg"] >= 0
+    network = entry["confidence"]["network"]
+    assert len(network["drift_by_pass_deg"]) == 1
+    assert abs(network["drift_by_pass_deg"][0] - network["correction"]["angle_deg"]) < 1e-2
     assert any(path.endswith(".json") for path in entry["written_files"])
     assert any(path.endswith(".jpg") for path in entry["written_files"])
     self_test = json.loads((calibration / "self_test.json").read_text())

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from mamv2xcalib_jax.calibration.camera import CameraData, CameraResult, Method
+from mamv2xcalib_jax.calibration.self_test import rotation_angle_deg
 from mamv2xcalib_jax.calibration.writers import (CameraResult as WrittenCamera, correction_parameters, draw_overlays,
                                                  write_camera_calibrations)
 from mamv2xcalib_jax.readers.calibration import corrected_extrinsic
@@ -25,7 +26,10 @@ def camera_confidence(data: CameraData, result: CameraResult, checks: dict, stat
         confidence["network"] = {
             "correction": correction_parameters(nominal, corrected_extrinsic(result.network.correction, nominal)),
             "spread_deg_median": float(np.median(result.network.spread_deg)),
-            "spread_deg_p95": float(np.percentile(result.network.spread_deg, 95))}
+            "spread_deg_p95": float(np.percentile(result.network.spread_deg, 95)),
+            # Each pass's estimate, relative to the start: passes that walk apart are a network
+            # that does not agree with itself on these images.
+            "drift_by_pass_deg": [float(rotation_angle_deg(estimate.correction)) for estimate in result.passes]}
     if result.refinement is not None:
         refinement = result.refinement
         confidence["refinement"] = {"score_before": refinement.score_before, "score_after": refinement.score_after,
