@@ -91,18 +91,23 @@ class CameraData:
 
 @dataclasses.dataclass
 class CameraResult:
-    """correction: [3, 3] C (see the module docstring); network: the cascade's per-frame estimates
-    (None without a cascade; its correction, like every pass's in ``passes``, relative to the start);
-    refinement: the kept refinement's result (None without); refinement_scores: the final score of
-    the refinement from each start it ran from ("network", "network pass 2", ..., "start"; a pass
-    whose estimate repeats an earlier start is not refined again); seconds: wall time."""
+    """correction: [3, 3] C (see the module docstring); passes: the cascade's per-frame estimates,
+    one Calibration per network pass, each correction relative to the start (empty without a
+    cascade); refinement: the kept refinement's result (None without); seconds: wall time;
+    refinement_scores: the final score of the refinement from each start it ran from ("network",
+    "network pass 2", ..., "start"; a pass whose estimate repeats an earlier start is not refined
+    again)."""
 
     correction: np.ndarray
-    network: Calibration | None
+    passes: list[Calibration]
     refinement: RefinementResult | None
     seconds: float
     refinement_scores: dict[str, float] = dataclasses.field(default_factory=dict)
-    passes: list[Calibration] = dataclasses.field(default_factory=list)
+
+    @property
+    def network(self) -> Calibration | None:
+        """The network's answer: the last pass (None without a cascade)."""
+        return self.passes[-1] if self.passes else None
 
     @property
     def refinement_start(self) -> str | None:
@@ -168,7 +173,7 @@ def cascade_passes(data: CameraData, method: Method, mesh: Mesh | None, start: n
     for _ in range(method.network_passes):
         network = calibrate(method.stages, data.batches, mesh, rotation=total @ start, progress=progress)
         passes.append(dataclasses.replace(network, correction=network.correction @ total,
-                                          per_sample=np.einsum("nij,jk->nik", network.per_sample, total)))
+                                          per_sample=network.per_sample @ total))
         total = passes[-1].correction
     return passes
 
@@ -193,8 +198,7 @@ def calibrate_camera(data: CameraData, method: Method, mesh: Mesh | None, start:
     began = time.perf_counter()
     start = np.eye(3) if start is None else np.asarray(start, np.float64)
     passes = cascade_passes(data, method, mesh, start, progress) if method.stages else []
-    network = passes[-1] if passes else None
-    correction, refinement, scores = (np.eye(3) if network is None else network.correction), None, {}
+    correction, refinement, scores = (passes[-1].correction if passes else np.eye(3)), None, {}
     if method.refine is not None:
         if method.refine not in data.scenes:
             data.scenes[method.refine] = prepare_refinement(data.frames, method.refine)
@@ -209,4 +213,4 @@ def calibrate_camera(data: CameraData, method: Method, mesh: Mesh | None, start:
                 best = (initial, candidate)
         initial, refinement = best
         correction = refinement.correction @ initial
-    return CameraResult(correction, network, refinement, time.perf_counter() - began, scores, passes)
+    return CameraResult(correction, passes, refinement, time.perf_counter() - began, scores)
