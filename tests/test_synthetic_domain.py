@@ -23,9 +23,10 @@ from mamv2xcalib_jax.synthetic.texture import albedo_and_emission
 
 TINY_LIDAR = LidarConfig(beams=16, azimuth_steps=360)
 V1_TINY = BenchmarkConfig(scenes=2, frames_per_scene=2, seed=0, width=96, height=64, night_fraction=0.5, lidar=TINY_LIDAR)
-# Seed 9 gives the four camera / LiDAR mount pairs, distorted lenses and rain (checked below).
+# Seed 9 gives the four camera / LiDAR mount pairs, distorted lenses and rain (checked below),
+# every mount turned about the camera's centre.
 DOMAIN = dataclasses.replace(RANDOMISED_DOMAIN, vehicle_camera_fraction=0.5, roadside_lidar_fraction=0.5,
-                             distortion_fraction=0.5, fog_fraction=0.0, rain_fraction=0.3)
+                             distortion_fraction=0.5, fog_fraction=0.0, rain_fraction=0.3, mount_rotation_deg=10.0)
 RANDOMISED_TINY = BenchmarkConfig(scenes=4, frames_per_scene=2, seed=9, width=160, height=96, save_depth=True,
                                   domain=DOMAIN)
 H, W = 48, 80
@@ -214,6 +215,43 @@ def test_vehicle_camera_rides_on_the_roof_looking_forward():
             assert 2.0 - 0.5 <= np.degrees(-np.arcsin(forward[2])) <= 3.0 + 0.5  # the vehicle pitches a little
         travelled = np.linalg.norm(poses[-1][:2, 3] - poses[0][:2, 3])
         np.testing.assert_allclose(travelled, scene.drive.speed * 4 * sc.FRAME_PERIOD, rtol=0.02)
+
+
+def _xyz_angles_deg(R: np.ndarray) -> np.ndarray:
+    """(x, y, z) angles of R = Rz(z) Ry(y) Rx(x) (``scene.rpy_matrix``), degrees."""
+    return np.degrees([np.arctan2(R[2, 1], R[2, 2]), -np.arcsin(R[2, 0]), np.arctan2(R[1, 0], R[0, 0])])
+
+
+@pytest.mark.parametrize("vehicle", [False, True], ids=["pole", "vehicle"])
+def test_mount_rotation_turns_the_camera_about_its_own_centre(vehicle):
+    """The turned camera sits where the unturned one does, turned by one fixed rotation in its own
+    frame (every frame of a drive) of per-axis angles within the bound; nothing else is drawn anew."""
+    base = DomainConfig(cameras=CAMERA_MODELS, vehicle_camera_fraction=float(vehicle), lidars=LIDAR_MODELS)
+    turned = dataclasses.replace(base, mount_rotation_deg=15.0)
+    angles = []
+    for s in range(8):
+        config = dataclasses.replace(V1_TINY, scenes=8, frames_per_scene=3, domain=base)
+        plain, scene = writer.benchmark_scene(config, s), writer.benchmark_scene(dataclasses.replace(config, domain=turned), s)
+        assert (scene.camera_to_novatel is not None) == vehicle
+        np.testing.assert_array_equal(scene.intrinsics, plain.intrinsics)
+        np.testing.assert_array_equal(scene.lidar_to_novatel, plain.lidar_to_novatel)
+        turns = []
+        for f in range(3):
+            t = sc.frame_time(f, 3)
+            pose, plain_pose = sc.camera_pose(scene, t), sc.camera_pose(plain, t)
+            np.testing.assert_allclose(pose[:3, 3], plain_pose[:3, 3], atol=1e-9)
+            turns.append(plain_pose[:3, :3].T @ pose[:3, :3])
+        np.testing.assert_allclose(turns[0], turns[2], atol=1e-9)
+        angles.append(_xyz_angles_deg(turns[0]))
+    angles = np.array(angles)
+    assert np.all(np.abs(angles) <= 15.0 + 1e-9)
+    assert np.all(np.abs(angles).max(axis=0) > 7.0)  # every axis is turned, not one
+
+
+def test_mount_rotation_is_bounded():
+    with pytest.raises(ValueError, match="mount_rotation_deg"):
+        DomainConfig(mount_rotation_deg=-1.0)
+    assert benchmark_preset("randomised_mounts").domain == dataclasses.replace(RANDOMISED_DOMAIN, mount_rotation_deg=20.0)
 
 
 def test_roadside_lidar_stands_on_the_pole_and_sees_the_ego_vehicle():

@@ -55,11 +55,18 @@ def _randomised() -> BenchmarkConfig:
     return dataclasses.replace(_v1(), width=400, height=225, domain=RANDOMISED_DOMAIN)
 
 
-BENCHMARK_PRESETS = {"v1": _v1, "randomised": _randomised}
+def _randomised_mounts() -> BenchmarkConfig:
+    """The randomised world with every camera's mount turned by up to 20 deg per axis (as wide as
+    the 20 deg perturbations), so that the depth map alone cannot tell the perturbation."""
+    return dataclasses.replace(_randomised(), domain=dataclasses.replace(RANDOMISED_DOMAIN, mount_rotation_deg=20.0))
+
+
+BENCHMARK_PRESETS = {"v1": _v1, "randomised": _randomised, "randomised_mounts": _randomised_mounts}
 
 
 def benchmark_preset(name: str) -> BenchmarkConfig:
-    """The named benchmark (``BENCHMARK_PRESETS``): "v1" (today's default) or "randomised"."""
+    """The named benchmark (``BENCHMARK_PRESETS``): "v1" (today's default), "randomised" or
+    "randomised_mounts"."""
     if name not in BENCHMARK_PRESETS:
         raise KeyError(f"unknown benchmark {name!r}; choose from {', '.join(BENCHMARK_PRESETS)}")
     return BENCHMARK_PRESETS[name]()

@@ -70,7 +70,12 @@ class DomainConfig:
     Mounts: vehicle_camera_fraction: share of scenes whose camera is on the ego vehicle's roof
       (vehicle_camera_height above the ground, vehicle_camera_pitch_deg below the horizon, yaw
       within +-vehicle_camera_yaw_deg) instead of on the roadside pole (pole_height above the
-      pavement, pole_pitch_deg below the horizon; v1: 5-8 m, 10-25 deg).
+      pavement, pole_pitch_deg below the horizon; v1: 5-8 m, 10-25 deg). mount_rotation_deg: either
+      mount turned about the camera's own centre by a rotation uniform within +-this per camera
+      axis (x, y, z; v1: 0). The world's cameras all look at the road from a narrow range of
+      pitch and roll, so without it the ground and the LiDAR's scan rings in the camera frame
+      tell a network the perturbation with no look at the image (a prior that is wrong for any
+      camera mounted otherwise, and a confident wrong answer on it).
     LiDARs: lidars: LiDAR models to draw from (() keeps ``BenchmarkConfig.lidar``);
       roadside_lidar_fraction: share of scenes whose LiDAR is on the roadside pole
       (roadside_lidar_height above the pavement, tilted down by roadside_lidar_tilt_deg) instead
@@ -101,6 +106,7 @@ class DomainConfig:
     vehicle_camera_height: tuple[float, float] = (1.6, 2.0)
     vehicle_camera_pitch_deg: tuple[float, float] = (-2.0, 6.0)
     vehicle_camera_yaw_deg: float = 4.0
+    mount_rotation_deg: float = 0.0
     lidars: tuple[LidarConfig, ...] = ()
     roadside_lidar_fraction: float = 0.0
     roadside_lidar_height: tuple[float, float] = (4.0, 7.0)
@@ -131,6 +137,8 @@ class DomainConfig:
             value = getattr(self, field.name)
             if isinstance(value, tuple) and len(value) == 2 and all(isinstance(v, float) for v in value) and value[0] > value[1]:
                 raise ValueError(f"DomainConfig.{field.name} must be a (low, high) range, got {value}")
+        if not 0.0 <= self.mount_rotation_deg <= 90.0:
+            raise ValueError(f"DomainConfig.mount_rotation_deg must be in [0, 90], got {self.mount_rotation_deg}")
         if min(self.exposure + self.noise_scale + self.fog_visibility_m) <= 0:
             raise ValueError("DomainConfig.exposure, noise_scale and fog_visibility_m must be positive")
         if not 0 <= self.jpeg_quality_min <= 100:
@@ -177,6 +185,14 @@ def vehicle_camera_mount(domain: DomainConfig, rng: np.random.Generator) -> np.n
     R = sc.camera_rotation(yaw, pitch, np.deg2rad(rng.uniform(-1.0, 1.0)))
     # The cabin's front face is 2.22 m ahead of the reference: the camera sits just ahead of it.
     return sc.transform(R, (rng.uniform(2.25, 2.4), rng.uniform(-0.3, 0.3), height - 0.35))
+
+
+def mount_rotation(domain: DomainConfig, rng: np.random.Generator) -> np.ndarray:
+    """[4, 4] a rotation about the camera's centre, Rz Ry Rx of angles uniform within
+    +-mount_rotation_deg about the camera's z, y, x axes; right-multiplied onto a camera-to-parent
+    pose it turns the camera in its own frame."""
+    x, y, z = np.deg2rad(rng.uniform(-1.0, 1.0, 3) * domain.mount_rotation_deg)
+    return sc.transform(sc.rpy_matrix(x, y, z), (0.0, 0.0, 0.0))
 
 
 def roadside_lidar_mount(domain: DomainConfig, rng: np.random.Generator) -> np.ndarray:
@@ -239,6 +255,13 @@ def randomise_scene(scene: sc.Scene, domain: DomainConfig, pixels: int, seed: np
     if mount_rng.uniform() < domain.vehicle_camera_fraction:
         mount = vehicle_camera_mount(domain, mount_rng)
         changes.update(camera_to_novatel=mount, camera_to_map=sc.novatel_to_map(scene, 0.0) @ mount)
+    if domain.mount_rotation_deg > 0:  # drawn last from its stream: the other mount draws stay as they were
+        turn = mount_rotation(domain, mount_rng)
+        if "camera_to_novatel" in changes:
+            changes.update(camera_to_novatel=changes["camera_to_novatel"] @ turn,
+                           camera_to_map=changes["camera_to_map"] @ turn)
+        else:
+            changes["camera_to_map"] = scene.camera_to_map @ turn
     lidar_to_novatel = scene.lidar_to_novatel.copy()
     lidar_to_novatel[2, 3] = rig_rng.uniform(*domain.vehicle_lidar_height)
     if rig_rng.uniform() < domain.roadside_lidar_fraction:
