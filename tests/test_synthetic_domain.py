@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from mamv2xcalib_jax.datasets import DEFAULT_BENCHMARK, default_benchmark_dir
+from mamv2xcalib_jax.geometry import matrix_to_euler_xyz
 from mamv2xcalib_jax.readers import read_point_cloud
 from mamv2xcalib_jax.readers.v2x_seq import read_v2x_seq
 from mamv2xcalib_jax.synthetic import scene as sc
@@ -217,11 +218,6 @@ def test_vehicle_camera_rides_on_the_roof_looking_forward():
         np.testing.assert_allclose(travelled, scene.drive.speed * 4 * sc.FRAME_PERIOD, rtol=0.02)
 
 
-def _xyz_angles_deg(R: np.ndarray) -> np.ndarray:
-    """(x, y, z) angles of R = Rz(z) Ry(y) Rx(x) (``scene.rpy_matrix``), degrees."""
-    return np.degrees([np.arctan2(R[2, 1], R[2, 2]), -np.arcsin(R[2, 0]), np.arctan2(R[1, 0], R[0, 0])])
-
-
 @pytest.mark.parametrize("vehicle", [False, True], ids=["pole", "vehicle"])
 def test_mount_rotation_turns_the_camera_about_its_own_centre(vehicle):
     """The turned camera sits where the unturned one does, turned by one fixed rotation in its own
@@ -242,7 +238,7 @@ def test_mount_rotation_turns_the_camera_about_its_own_centre(vehicle):
             np.testing.assert_allclose(pose[:3, 3], plain_pose[:3, 3], atol=1e-9)
             turns.append(plain_pose[:3, :3].T @ pose[:3, :3])
         np.testing.assert_allclose(turns[0], turns[2], atol=1e-9)
-        angles.append(_xyz_angles_deg(turns[0]))
+        angles.append(np.degrees(np.asarray(matrix_to_euler_xyz(turns[0]), np.float64)))  # Rz Ry Rx, as scene.rpy_matrix
     angles = np.array(angles)
     assert np.all(np.abs(angles) <= 15.0 + 1e-9)
     assert np.all(np.abs(angles).max(axis=0) > 7.0)  # every axis is turned, not one

@@ -257,11 +257,9 @@ def randomise_scene(scene: sc.Scene, domain: DomainConfig, pixels: int, seed: np
         changes.update(camera_to_novatel=mount, camera_to_map=sc.novatel_to_map(scene, 0.0) @ mount)
     if domain.mount_rotation_deg > 0:  # drawn last from its stream: the other mount draws stay as they were
         turn = mount_rotation(domain, mount_rng)
+        changes["camera_to_map"] = changes.get("camera_to_map", scene.camera_to_map) @ turn
         if "camera_to_novatel" in changes:
-            changes.update(camera_to_novatel=changes["camera_to_novatel"] @ turn,
-                           camera_to_map=changes["camera_to_map"] @ turn)
-        else:
-            changes["camera_to_map"] = scene.camera_to_map @ turn
+            changes["camera_to_novatel"] = changes["camera_to_novatel"] @ turn
     lidar_to_novatel = scene.lidar_to_novatel.copy()
     lidar_to_novatel[2, 3] = rig_rng.uniform(*domain.vehicle_lidar_height)
     if rig_rng.uniform() < domain.roadside_lidar_fraction:
