@@ -44,9 +44,9 @@ def with_image(batch: dict, image: str) -> dict:
     return batch if image == "image" else {**batch, "image": np.zeros_like(batch["image"])}
 
 
-def remaining_error_deg(stage, batches: list[dict], mesh, start: np.ndarray, image: str) -> float:
+def remaining_error_deg(stage, batches: list[dict], mesh, start: np.ndarray) -> float:
     """Angle (deg) between the reference and the network's answer from ``start`` [3, 3]."""
-    correction = calibrate((stage,), [with_image(b, image) for b in batches], mesh, rotation=start).correction
+    correction = calibrate((stage,), batches, mesh, rotation=start).correction
     return float(rotation_angle_deg(correction @ start))
 
 
@@ -68,7 +68,7 @@ def probe_synthetic(stage, mesh, benchmark: pathlib.Path, frames: int, max_deg: 
     errors = {image: [] for image in IMAGES}
     for batch, start in tqdm(list(zip(batches, starts)), desc="synthetic test frames", unit="frame"):
         for image in IMAGES:
-            errors[image].append(remaining_error_deg(stage, [batch], mesh, start, image))
+            errors[image].append(remaining_error_deg(stage, [with_image(batch, image)], mesh, start))
     return summary([float(rotation_angle_deg(S)) for S in starts], errors)
 
 
@@ -79,10 +79,11 @@ def probe_real(stage, mesh, root: pathlib.Path, trials: int, max_deg: float, see
     cameras = {}
     for camera in tqdm(sorted({r.camera_name for r in records}), desc="real cameras", unit="camera"):
         data = load_camera(camera, [r for r in records if r.camera_name == camera], stage.config, method, mesh)
-        errors = {image: [remaining_error_deg(stage, data.batches, mesh, S, image) for S in starts] for image in IMAGES}
+        variants = {image: [with_image(b, image) for b in data.batches] for image in IMAGES}
+        errors = {image: [remaining_error_deg(stage, batches, mesh, S) for S in starts] for image, batches in variants.items()}
         row = summary([float(rotation_angle_deg(S)) for S in starts], errors)
-        for image in IMAGES:
-            row[f"{image}_from_reference_deg"] = remaining_error_deg(stage, data.batches, mesh, np.eye(3), image)
+        for image, batches in variants.items():
+            row[f"{image}_from_reference_deg"] = remaining_error_deg(stage, batches, mesh, np.eye(3))
         cameras[camera] = row
     overall = {key: float(np.mean([row[key] for row in cameras.values()])) for key in next(iter(cameras.values()))}
     overall["trials"] = int(sum(row["trials"] for row in cameras.values()))
@@ -93,7 +94,7 @@ def print_row(name: str, row: dict) -> None:
     reference = ""
     if "image_from_reference_deg" in row:
         reference = f" | from the reference: {row['image_from_reference_deg']:5.2f} / {row['blank_from_reference_deg']:5.2f}"
-    print(f"{name[-40:]:40s} {row['trials']:4d} trials  start {row['start_mean_deg']:5.2f}  image {row['image_mean_deg']:5.2f}"
+    print(f"{name:40s} {row['trials']:4d} trials  start {row['start_mean_deg']:5.2f}  image {row['image_mean_deg']:5.2f}"
           f" (median {row['image_median_deg']:5.2f})  blank {row['blank_mean_deg']:5.2f} (median {row['blank_median_deg']:5.2f}){reference}")
 
 
