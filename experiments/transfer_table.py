@@ -1,0 +1,97 @@
+"""Issue 11's two tables from finished runs: the synthetic test splits and the real frames.
+
+Each row is a run folder laid out as this round's evaluation scripts leave it:
+
+- ``stage1_20deg/train_summary.json``: steps trained and training minutes;
+- ``eval_v1/test/`` and ``eval_randomised/test/``: ``mamv2xcalib eval --stage 1`` on that benchmark
+  (``results.json`` for mean / median / p95, ``stage_1_samples.csv`` for the share within 1 deg);
+- ``real_net20/self_test.json`` and ``real_net5/self_test.json``: ``mamv2xcalib calibrate
+  --self-test 20|5`` on the real frames (network alone).
+
+A folder that is missing leaves its cells empty (written as a dash), so the tables can be built
+while runs are still going. Folder names can be changed per row:
+``LABEL=RUN_DIR:real20=real_net20_t30:real5=real_net5_t30:v1=eval``.
+
+Run: ``.venv/bin/python experiments/transfer_table.py "B=runs/v1s:real20=real_net20_t30" "MD=runs/md" ...``
+(prints two Markdown tables).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import pathlib
+
+DEFAULT_FOLDERS = {"v1": "eval_v1", "randomised": "eval_randomised", "real20": "real_net20", "real5": "real_net5"}
+DASH = "-"
+
+
+def parse_row(text: str) -> tuple[str, pathlib.Path, dict[str, str]]:
+    """``LABEL=RUN_DIR[:key=folder...]`` -> (label, run folder, folder names by key)."""
+    if "=" not in text:
+        raise SystemExit(f"row {text!r}: expected LABEL=RUN_DIR[:key=folder...]")
+    label, rest = text.split("=", 1)
+    run_dir, *overrides = rest.split(":")
+    folders = dict(DEFAULT_FOLDERS)
+    for override in overrides:
+        key, _, name = override.partition("=")
+        if key not in DEFAULT_FOLDERS or not name:
+            raise SystemExit(f"row {label!r}: unknown folder override {override!r} (keys: {sorted(DEFAULT_FOLDERS)})")
+        folders[key] = name
+    return label, pathlib.Path(run_dir), folders
+
+
+def synthetic_cells(eval_dir: pathlib.Path) -> str:
+    """``mean / median / p95 / within 1 deg`` of the stage-1 estimate on one test split."""
+    results_path = eval_dir / "test" / "results.json"
+    results = json.loads(results_path.read_text()) if results_path.exists() else {}
+    if "stage 1" not in results:
+        return DASH
+    summaries = results["stage 1"]["summaries"]
+    (estimate_name,) = [name for name in summaries if name.startswith("stage 1") and "," not in name]
+    total = summaries[estimate_name]["total"]
+    with open(eval_dir / "test" / "stage_1_samples.csv", newline="") as handle:
+        errors = [float(row[f"{estimate_name} total"]) for row in csv.DictReader(handle)]
+    within_1 = sum(error <= 1.0 for error in errors) / len(errors)
+    return f"{total['mean']:.2f} / {total['median']:.2f} / {total['p95']:.2f} / {100 * within_1:.0f} %"
+
+
+def real_cells(self_test_dir: pathlib.Path, cameras: int) -> list[str]:
+    """Per camera ``mean / median``, then overall ``mean / median / within 1 deg``."""
+    path = self_test_dir / "self_test.json"
+    if not path.exists():
+        return [DASH] * (cameras + 1)
+    report = json.loads(path.read_text())
+    cells = [f"{camera['mean_deg']:.2f} / {camera['median_deg']:.2f}" for camera in report["cameras"].values()]
+    overall = report["overall"]
+    cells.append(f"**{overall['mean_deg']:.2f}** / {overall['median_deg']:.2f} / {100 * overall['within_1deg']:.0f} %")
+    return cells
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("rows", nargs="+", help="LABEL=RUN_DIR[:key=folder...]")
+    parser.add_argument("--cameras", type=int, default=3, help="cameras in the real self-tests")
+    args = parser.parse_args()
+    rows = [parse_row(text) for text in args.rows]
+
+    print("| model | steps | v1 test: mean / median / p95 / within 1 deg | randomised test |")
+    print("|---|---:|---|---|")
+    for label, run_dir, folders in rows:
+        summary_path = run_dir / "stage1_20deg" / "train_summary.json"
+        steps = f"{json.loads(summary_path.read_text())['step']:,}" if summary_path.exists() else DASH
+        print(f"| {label} | {steps} | {synthetic_cells(run_dir / folders['v1'])} | "
+              f"{synthetic_cells(run_dir / folders['randomised'])} |")
+
+    print()
+    camera_heads = " | ".join(f"camera {index + 1}" for index in range(args.cameras))
+    print(f"| model | +-20: {camera_heads} | overall mean / median / within 1 deg | +-5: {camera_heads} | overall |")
+    print("|---|" + "---|" * (2 * args.cameras + 2))
+    for label, run_dir, folders in rows:
+        cells = real_cells(run_dir / folders["real20"], args.cameras) + real_cells(run_dir / folders["real5"], args.cameras)
+        print(f"| {label} | " + " | ".join(cells) + " |")
+
+
+if __name__ == "__main__":
+    main()
