@@ -3,8 +3,11 @@
 Each row is a run folder laid out as this round's evaluation scripts leave it:
 
 - ``stage1_20deg/train_summary.json``: steps trained and training minutes;
-- ``eval_v1/test/`` and ``eval_randomised/test/``: ``mamv2xcalib eval --stage 1`` on that benchmark
-  (``results.json`` for mean / median / p95, ``stage_1_samples.csv`` for the share within 1 deg);
+- ``eval_v1/``, ``eval_randomised/``: ``mamv2xcalib eval --stage 1`` on that benchmark's test split;
+  ``eval_v1fresh/``, ``eval_randfresh/``: the same on drives no model trained on (``--benchmark-set
+  seed=1``: scenes are a pure function of (seed, index), so a 320-drive benchmark holds the 80-drive
+  one's test drives in its training split). Each holds ``results.json`` (mean / median / p95) and
+  ``stage_1_samples.csv`` (the share within 1 deg), under the split's name;
 - ``real_net20/self_test.json`` and ``real_net5/self_test.json``: ``mamv2xcalib calibrate
   --self-test 20|5`` on the real frames (network alone).
 
@@ -23,7 +26,20 @@ import csv
 import json
 import pathlib
 
-DEFAULT_FOLDERS = {"v1": "eval_v1", "randomised": "eval_randomised", "real20": "real_net20", "real5": "real_net5"}
+SYNTHETIC_COLUMNS = {
+    "v1": "v1 test",
+    "v1fresh": "v1 fresh drives",
+    "randomised": "randomised test",
+    "randfresh": "randomised fresh drives",
+}
+DEFAULT_FOLDERS = {
+    "v1": "eval_v1",
+    "v1fresh": "eval_v1fresh",
+    "randomised": "eval_randomised",
+    "randfresh": "eval_randfresh",
+    "real20": "real_net20",
+    "real5": "real_net5",
+}
 DASH = "-"
 
 
@@ -42,29 +58,39 @@ def parse_row(text: str) -> tuple[str, pathlib.Path, dict[str, str]]:
     return label, pathlib.Path(run_dir), folders
 
 
+def stage1_summaries(eval_dir: pathlib.Path) -> tuple[dict, pathlib.Path] | None:
+    """The stage-1 error summaries of one evaluation folder and its split folder, or None."""
+    split_dirs = [path for path in sorted(eval_dir.glob("*")) if (path / "results.json").exists()]
+    if not split_dirs:
+        return None
+    results = json.loads((split_dirs[0] / "results.json").read_text())
+    return (results["stage 1"]["summaries"], split_dirs[0]) if "stage 1" in results else None
+
+
 def synthetic_cells(eval_dir: pathlib.Path) -> str:
-    """``mean / median / p95 / within 1 deg`` of the stage-1 estimate on one test split."""
-    results_path = eval_dir / "test" / "results.json"
-    results = json.loads(results_path.read_text()) if results_path.exists() else {}
-    if "stage 1" not in results:
+    """``mean / median / p95 / within 1 deg`` of the stage-1 estimate on one evaluated split."""
+    found = stage1_summaries(eval_dir)
+    if found is None:
         return DASH
-    summaries = results["stage 1"]["summaries"]
+    summaries, split_dir = found
     (estimate_name,) = [name for name in summaries if name.startswith("stage 1") and "," not in name]
     total = summaries[estimate_name]["total"]
-    with open(eval_dir / "test" / "stage_1_samples.csv", newline="") as handle:
+    with open(split_dir / "stage_1_samples.csv", newline="") as handle:
         errors = [float(row[f"{estimate_name} total"]) for row in csv.DictReader(handle)]
     within_1 = sum(error <= 1.0 for error in errors) / len(errors)
     return f"{total['mean']:.2f} / {total['median']:.2f} / {total['p95']:.2f} / {100 * within_1:.0f} %"
 
 
-def real_cells(self_test_dir: pathlib.Path, cameras: int) -> list[str]:
-    """Per camera ``mean / median``, then overall ``mean / median / within 1 deg``."""
+def real_cells(self_test_dir: pathlib.Path, cameras: int, initial: bool = False) -> list[str]:
+    """Per camera ``mean / median``, then overall ``mean / median / within 1 deg``: of the network's
+    answers, or with ``initial`` of the perturbed starts."""
     path = self_test_dir / "self_test.json"
     if not path.exists():
         return [DASH] * (cameras + 1)
     report = json.loads(path.read_text())
-    cells = [f"{camera['mean_deg']:.2f} / {camera['median_deg']:.2f}" for camera in report["cameras"].values()]
-    overall = report["overall"]
+    pick = (lambda summary: summary["initial"]) if initial else (lambda summary: summary)
+    cells = [f"{pick(camera)['mean_deg']:.2f} / {pick(camera)['median_deg']:.2f}" for camera in report["cameras"].values()]
+    overall = pick(report["overall"])
     cells.append(f"**{overall['mean_deg']:.2f}** / {overall['median_deg']:.2f} / {100 * overall['within_1deg']:.0f} %")
     return cells
 
@@ -76,18 +102,28 @@ def main() -> None:
     args = parser.parse_args()
     rows = [parse_row(text) for text in args.rows]
 
-    print("| model | steps | v1 test: mean / median / p95 / within 1 deg | randomised test |")
-    print("|---|---:|---|---|")
+    print("| model | steps | " + " | ".join(f"{name}: mean / median / p95 / within 1 deg" for name in SYNTHETIC_COLUMNS.values()) + " |")
+    print("|---|---:|" + "---|" * len(SYNTHETIC_COLUMNS))
+    initial_cells = []
+    for key in SYNTHETIC_COLUMNS:
+        found = [stage1_summaries(run_dir / folders[key]) for _, run_dir, folders in rows]
+        found = [item for item in found if item is not None]
+        initial_cells.append(f"{found[0][0]['initial']['total']['mean']:.2f}" if found else DASH)
+    print("| initial (mean) | | " + " | ".join(initial_cells) + " |")
     for label, run_dir, folders in rows:
         summary_path = run_dir / "stage1_20deg" / "train_summary.json"
         steps = f"{json.loads(summary_path.read_text())['step']:,}" if summary_path.exists() else DASH
-        print(f"| {label} | {steps} | {synthetic_cells(run_dir / folders['v1'])} | "
-              f"{synthetic_cells(run_dir / folders['randomised'])} |")
+        cells = [synthetic_cells(run_dir / folders[key]) for key in SYNTHETIC_COLUMNS]
+        print(f"| {label} | {steps} | " + " | ".join(cells) + " |")
 
     print()
     camera_heads = " | ".join(f"camera {index + 1}" for index in range(args.cameras))
     print(f"| model | +-20: {camera_heads} | overall mean / median / within 1 deg | +-5: {camera_heads} | overall |")
     print("|---|" + "---|" * (2 * args.cameras + 2))
+    _, first_dir, first_folders = rows[0]
+    initial = real_cells(first_dir / first_folders["real20"], args.cameras, initial=True)
+    initial += real_cells(first_dir / first_folders["real5"], args.cameras, initial=True)
+    print("| initial (the first row's trials) | " + " | ".join(initial) + " |")
     for label, run_dir, folders in rows:
         cells = real_cells(run_dir / folders["real20"], args.cameras) + real_cells(run_dir / folders["real5"], args.cameras)
         print(f"| {label} | " + " | ".join(cells) + " |")
