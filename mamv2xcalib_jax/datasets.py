@@ -62,3 +62,41 @@ def load_split_frames(root: Path, split: str) -> list[FrameRecord]:
     if not frames:
         raise ValueError(f"the {split} split of {root} is empty")
     return frames
+
+
+# Written beside each model by training; read by evaluation to tell whether it tests on drives
+# the model trained on.
+TRAINING_DATA_FILE = "training_data.json"
+
+
+def _benchmark_record(root: Path) -> dict | None:
+    path = Path(root) / "benchmark.json"
+    return json.loads(path.read_text()) if path.exists() else None
+
+
+def training_data_record(root: Path, train_frames: list[FrameRecord]) -> dict:
+    """What a model trains on: the data folder (resolved), its synthetic ``benchmark.json`` (None
+    for a real dataset) and the drives (sequence ids) of its training frames, sorted."""
+    return {"data_root": str(Path(root).resolve()), "benchmark": _benchmark_record(root),
+            "train_drives": sorted({frame.sequence_id for frame in train_frames})}
+
+
+def drives_seen_in_training(record: dict, root: Path, frames: list[FrameRecord]) -> list[str] | None:
+    """The drives (sequence ids, sorted) of ``frames``, read from ``root``, that the model whose
+    ``training_data_record`` is ``record`` trained on; None where that cannot be told (two
+    different real datasets).
+
+    Synthetic benchmarks of one generator seed share their drives: drive i has the same roads,
+    buildings, traffic and lane whatever the counts or the image size, and domain randomisation
+    keeps them (it changes the sensors, the light and the materials), so a 320-drive benchmark
+    holds the 80-drive one's test drives in its training split. Within one folder, drives are
+    shared by id."""
+    evaluated = {frame.sequence_id for frame in frames}
+    trained = set(record["train_drives"])
+    benchmark, trained_benchmark = _benchmark_record(root), record["benchmark"]
+    if benchmark is not None and trained_benchmark is not None:
+        same_world = (benchmark["generator"], benchmark["seed"]) == (trained_benchmark["generator"], trained_benchmark["seed"])
+        return sorted(evaluated & trained) if same_world else []
+    if str(Path(root).resolve()) == record["data_root"]:
+        return sorted(evaluated & trained)
+    return None

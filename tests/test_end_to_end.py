@@ -24,6 +24,10 @@ def test_train_then_eval_writes_the_table_json_and_one_csv_row_per_sample(tiny_b
 
     out = tmp_path / "eval" / "test"
     report = json.loads((out / "results.json").read_text())
+    # the model's record of its training drives, and the check that the test drives are unseen
+    trained = json.loads((tmp_path / "stage1_20deg" / "training_data.json").read_text())
+    assert trained["train_drives"] == sorted({frame.sequence_id for frame in load_frames(tiny_benchmark, "train")})
+    assert report["stage 1"]["drives_seen_in_training"] == {str(tmp_path / "stage1_20deg"): 0}
     summaries = report["stage 1"]["summaries"]
     labels = ["initial", "stage 1 +-20deg (step 3)"]
     assert list(summaries) == labels + [f"{label}, <= {near:g} m" for label in labels]

@@ -42,6 +42,29 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "camera (the paper's V2X-Seq test filter: 10 m); 0 turns it off")
 
 
+def check_unseen_drives(models: list[Path], root: Path, frames: list, split: str) -> dict[str, int | None]:
+    """Per model folder, how many drives of the evaluated ``frames`` it trained on (None: not
+    known, e.g. no training record); prints a warning for each model that saw some."""
+    from mamv2xcalib_jax.datasets import TRAINING_DATA_FILE, drives_seen_in_training
+
+    drives = len({frame.sequence_id for frame in frames})
+    seen = {}
+    for model in models:
+        record_path = Path(model) / TRAINING_DATA_FILE
+        if not record_path.exists():
+            print(f"{model}: no {TRAINING_DATA_FILE} (trained before it was written): "
+                  "cannot check that the evaluated drives are unseen")
+            seen[str(model)] = None
+            continue
+        shared = drives_seen_in_training(json.loads(record_path.read_text()), root, frames)
+        seen[str(model)] = None if shared is None else len(shared)
+        if shared:
+            print(f"warning: {len(shared)} of the {drives} drives of the {split} split of {root} are training drives "
+                  f"of {model} (synthetic benchmarks of one seed share drive i; --benchmark-set seed=1 gives drives "
+                  "no default model trained on)")
+    return seen
+
+
 def run(args: argparse.Namespace) -> int:
     from mamv2xcalib_jax.pipeline.loader import BatchLoader
     from mamv2xcalib_jax.devices import data_mesh, initialize_distributed
@@ -89,6 +112,7 @@ def run(args: argparse.Namespace) -> int:
             raise ValueError(f"cascade {name} mixes models of different input preparations: "
                              f"{[(str(p), s.config.data.preparation) for p, s in zip(paths, stages)]}")
         max_deg = args.max_deg if args.max_deg is not None else config.train.max_deg
+        report[name] = {"drives_seen_in_training": check_unseen_drives(paths, root, frames, args.split)}
         loader, result = evaluate(stages, config, max_deg)
         summaries = {label: summarize(errors) for label, errors in result.errors.items()}
         # On sequences, the stage-1 model of the same range on the same samples: its last frame's
@@ -105,9 +129,9 @@ def run(args: argparse.Namespace) -> int:
                 result.errors[baseline.label] = baseline_result.errors[baseline.label]
                 summaries[baseline.label] = summarize(baseline_result.errors[baseline.label])
         samples_csv = write_sample_errors(out_dir / f"{name.replace(' ', '_')}_samples.csv", result, loader)
-        report[name] = {"models": [str(p) for p in paths], "max_deg": max_deg, "split": args.split,
-                        "preparation": config.data.preparation, "summaries": summaries,
-                        "samples_csv": str(samples_csv)}
+        report[name].update({"models": [str(p) for p in paths], "max_deg": max_deg, "split": args.split,
+                             "preparation": config.data.preparation, "summaries": summaries,
+                             "samples_csv": str(samples_csv)})
         print(f"{name}: input preparation {config.data.preparation!r}")
         if args.near_distance > 0:
             near = sample_distances(result, loader) <= args.near_distance
@@ -127,10 +151,12 @@ def run(args: argparse.Namespace) -> int:
     report["devices"] = int(mesh.devices.size)
     (out_dir / "results.json").write_text(json.dumps(report, indent=2))
     preparations = ", ".join(f"{name}: {report[name]['preparation']}" for name in cascades)
+    seen = {model: count for name in cascades for model, count in report[name]["drives_seen_in_training"].items()}
     (out_dir / "results.md").write_text(
         f"# Evaluation on {root} ({args.split})\n\nErrors in degrees; std is the sample std (ddof=1); "
         "roll/pitch/yaw of the residual rotation in the R = Rx.Ry.Rz convention. Input preparation "
-        f"(data.preparation): {preparations}.\n\n" + table + "\n")
+        f"(data.preparation): {preparations}. Drives of this split each model trained on (None: not "
+        f"known): {seen}.\n\n" + table + "\n")
     print(f"wrote {out_dir / 'results.json'} and {out_dir / 'results.md'}; "
           f"{report['seconds']} s, peak memory {report['peak_memory_gb']} GB")
     return 0

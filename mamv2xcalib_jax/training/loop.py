@@ -19,6 +19,7 @@ from tqdm import tqdm
 
 from mamv2xcalib_jax.checkpoints import RunCheckpoints, restore_variables
 from mamv2xcalib_jax.config import to_dict
+from mamv2xcalib_jax.datasets import TRAINING_DATA_FILE, training_data_record
 from mamv2xcalib_jax.devices import data_mesh, replicate, shard_batch
 from mamv2xcalib_jax.experiment import ExperimentConfig
 from mamv2xcalib_jax.inference import CascadeStage, run_cascade
@@ -220,6 +221,8 @@ class Trainer:
     def run(self) -> TrainResult:
         config, train = self.config, self.config.train
         (self.run_dir / "config.json").write_text(json.dumps(to_dict(config), indent=2))
+        (self.run_dir / TRAINING_DATA_FILE).write_text(
+            json.dumps(training_data_record(self.data_root, self.train_frames), indent=1))
         state, record = self._restore_or_init()
         start = int(state.step)
         train_seconds = float(record.get("train_seconds", 0.0))
