@@ -28,6 +28,11 @@ def test_train_then_eval_writes_the_table_json_and_one_csv_row_per_sample(tiny_b
     trained = json.loads((tmp_path / "stage1_20deg" / "training_data.json").read_text())
     assert trained["train_drives"] == sorted({frame.sequence_id for frame in load_frames(tiny_benchmark, "train")})
     assert report["stage 1"]["drives_seen_in_training"] == {str(tmp_path / "stage1_20deg"): 0}
+    capsys.readouterr()
+    assert cli.main(["eval", "--split", "train", "--figures", "0", *common]) == 0  # one pass, and a warning
+    assert f"warning: {len(trained['train_drives'])} of the {len(trained['train_drives'])} drives" in capsys.readouterr().out
+    train_report = json.loads((tmp_path / "eval" / "train" / "results.json").read_text())
+    assert train_report["stage 1"]["summaries"]["initial"]["total"]["count"] == len(load_frames(tiny_benchmark, "train"))
     summaries = report["stage 1"]["summaries"]
     labels = ["initial", "stage 1 +-20deg (step 3)"]
     assert list(summaries) == labels + [f"{label}, <= {near:g} m" for label in labels]

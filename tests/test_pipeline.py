@@ -320,11 +320,12 @@ def test_training_determinism_and_resume(tmp_path):
     assert not np.allclose(other_seed["rotation"], run[0]["rotation"])
 
 
-@pytest.mark.parametrize("split", ["val", "test"])
+@pytest.mark.parametrize("split", ["val", "test", "train"])
 def test_eval_pass_pads_the_last_batch_and_sees_every_sample_once(tmp_path, split):
     frames = write_frames(tmp_path, 7)
     config = dataclasses.replace(CONFIG, batch_size=3)
-    with BatchLoader(frames, config, split, seed=0, max_deg=5.0, perturbation_dir=tmp_path / "perturbations") as loader:
+    with BatchLoader(frames, config, split, seed=0, max_deg=5.0, perturbation_dir=tmp_path / "perturbations",
+                     one_pass=True) as loader:  # one_pass: a train split evaluated like the others
         assert len(loader) == 3
         batches = list(loader)
         again = list(loader)

@@ -96,7 +96,7 @@ def run(args: argparse.Namespace) -> int:
 
     def evaluate(stages, config, max_deg):
         loader = BatchLoader(frames, config.data, args.split, config.train.seed, max_deg,
-                             perturbation_dir=root / "perturbations", pad_to_multiple=mesh.devices.size)
+                             perturbation_dir=root / "perturbations", pad_to_multiple=mesh.devices.size, one_pass=True)
         with contextlib.closing(loader):
             result = run_cascade(stages, loader, mesh, total=len(loader), progress=not args.no_progress,
                                  max_batches=args.max_batches)

@@ -163,6 +163,8 @@ class BatchLoader:
         the same perturbations from the seed without storing them.
       pad_to_multiple: the batch size is rounded up to a multiple of this (the device count).
       progress: a tqdm bar for val/test passes.
+      one_pass: evaluate a train split: one fixed pass as for val/test (stored perturbations,
+        the evaluation distance bound, no augmentation) instead of the endless training iterator.
       process_index, process_count: this process's rank and the number of processes (default:
         ``jax.process_index()``, ``jax.process_count()``); the batch size must divide among them.
 
@@ -181,6 +183,7 @@ class BatchLoader:
         perturbation_dir=None,
         pad_to_multiple: int = 1,
         progress: bool = False,
+        one_pass: bool = False,
         process_index: int | None = None,
         process_count: int | None = None,
     ):
@@ -193,7 +196,7 @@ class BatchLoader:
             )
         self.config, self.split, self.seed, self.max_deg = config, split, int(seed), float(max_deg)
         self.start_step, self.progress = int(start_step), progress
-        self.training = split == "train"
+        self.training = split == "train" and not one_pass
         bound = config.train_max_distance if self.training else config.eval_max_distance
         self.frames = [f for f in frames if bound is None or f.lidar_to_camera_distance <= bound]
         self.stats = PipelineStats(len(frames), len(frames) - len(self.frames), bound)
