@@ -5,7 +5,7 @@ Each row is a run folder laid out as this round's evaluation scripts leave it:
 - ``stage1_20deg/train_summary.json``: steps trained and training minutes;
 - ``eval_v1/``, ``eval_randomised/``: ``mamv2xcalib eval --stage 1`` on that benchmark's test split;
   ``eval_v1fresh/``, ``eval_randfresh/``: the same on drives no model trained on (``--benchmark-set
-  seed=1``: scenes are a pure function of (seed, index), so a 320-drive benchmark holds the 80-drive
+  seed=1 --split train``: scenes are a pure function of (seed, index), so a 320-drive benchmark holds the 80-drive
   one's test drives in its training split). Each holds ``results.json`` (mean / median / p95) and
   ``stage_1_samples.csv`` (the share within 1 deg), under the split's name;
 - ``real_net20/self_test.json`` and ``real_net5/self_test.json``: ``mamv2xcalib calibrate
@@ -26,11 +26,12 @@ import csv
 import json
 import pathlib
 
+# key: (column title, the evaluated split inside its folder)
 SYNTHETIC_COLUMNS = {
-    "v1": "v1 test",
-    "v1fresh": "v1 fresh drives",
-    "randomised": "randomised test",
-    "randfresh": "randomised fresh drives",
+    "v1": ("v1 test", "test"),
+    "v1fresh": ("v1 fresh drives", "train"),
+    "randomised": ("randomised test", "test"),
+    "randfresh": ("randomised fresh drives", "train"),
 }
 DEFAULT_FOLDERS = {
     "v1": "eval_v1",
@@ -58,21 +59,18 @@ def parse_row(text: str) -> tuple[str, pathlib.Path, dict[str, str]]:
     return label, pathlib.Path(run_dir), folders
 
 
-def stage1_summaries(eval_dir: pathlib.Path) -> tuple[dict, pathlib.Path] | None:
-    """The stage-1 error summaries of one evaluation folder and its split folder, or None."""
-    split_dirs = [path for path in sorted(eval_dir.glob("*")) if (path / "results.json").exists()]
-    if not split_dirs:
-        return None
-    results = json.loads((split_dirs[0] / "results.json").read_text())
-    return (results["stage 1"]["summaries"], split_dirs[0]) if "stage 1" in results else None
+def stage1_summaries(split_dir: pathlib.Path) -> dict | None:
+    """The stage-1 error summaries of one evaluated split's folder, or None."""
+    path = split_dir / "results.json"
+    results = json.loads(path.read_text()) if path.exists() else {}
+    return results["stage 1"]["summaries"] if "stage 1" in results else None
 
 
-def synthetic_cells(eval_dir: pathlib.Path) -> str:
+def synthetic_cells(split_dir: pathlib.Path) -> str:
     """``mean / median / p95 / within 1 deg`` of the stage-1 estimate on one evaluated split."""
-    found = stage1_summaries(eval_dir)
-    if found is None:
+    summaries = stage1_summaries(split_dir)
+    if summaries is None:
         return DASH
-    summaries, split_dir = found
     (estimate_name,) = [name for name in summaries if name.startswith("stage 1") and "," not in name]
     total = summaries[estimate_name]["total"]
     with open(split_dir / "stage_1_samples.csv", newline="") as handle:
@@ -102,18 +100,19 @@ def main() -> None:
     args = parser.parse_args()
     rows = [parse_row(text) for text in args.rows]
 
-    print("| model | steps | " + " | ".join(f"{name}: mean / median / p95 / within 1 deg" for name in SYNTHETIC_COLUMNS.values()) + " |")
+    print("| model | steps | " + " | ".join(f"{title}: mean / median / p95 / within 1 deg"
+                                         for title, _ in SYNTHETIC_COLUMNS.values()) + " |")
     print("|---|---:|" + "---|" * len(SYNTHETIC_COLUMNS))
     initial_cells = []
-    for key in SYNTHETIC_COLUMNS:
-        found = [stage1_summaries(run_dir / folders[key]) for _, run_dir, folders in rows]
+    for key, (_, split) in SYNTHETIC_COLUMNS.items():
+        found = [stage1_summaries(run_dir / folders[key] / split) for _, run_dir, folders in rows]
         found = [item for item in found if item is not None]
-        initial_cells.append(f"{found[0][0]['initial']['total']['mean']:.2f}" if found else DASH)
+        initial_cells.append(f"{found[0]['initial']['total']['mean']:.2f}" if found else DASH)
     print("| initial (mean) | | " + " | ".join(initial_cells) + " |")
     for label, run_dir, folders in rows:
         summary_path = run_dir / "stage1_20deg" / "train_summary.json"
         steps = f"{json.loads(summary_path.read_text())['step']:,}" if summary_path.exists() else DASH
-        cells = [synthetic_cells(run_dir / folders[key]) for key in SYNTHETIC_COLUMNS]
+        cells = [synthetic_cells(run_dir / folders[key] / split) for key, (_, split) in SYNTHETIC_COLUMNS.items()]
         print(f"| {label} | {steps} | " + " | ".join(cells) + " |")
 
     print()
