@@ -155,7 +155,8 @@ NAMED_RUNS: dict[str, tuple[str, int, tuple[str, ...]]] = {
     "cpu_stage1_5deg": ("cpu", 1, ("train.max_deg=5", "train.max_steps=5000", "train.time_budget_minutes=15",
                                    "train.init_from=runs/cpu/stage1_10deg")),
     "cpu_stage2_20deg": ("cpu", 2, ()),
-    # The solver head with the flow loss (RESULTS.md, Round 10: B on v1, MD with --benchmark-set scenes=320)
+    # The solver head with the flow loss (RESULTS.md, Round 10: B on v1, MD with --benchmark-set scenes=320,
+    # DRN with --benchmark randomised --benchmark-set scenes=320: the best network on the real frames so far)
     "cpu_flow_stage1_20deg": ("cpu", 1, ("model.rotation_head=regress+solver", "train.flow_weight=0.5")),
     # For real cameras: train it on the randomised benchmark (RESULTS.md, Round 5):
     # mamv2xcalib train --config experiments/cpu_real_stage1_20deg.json --benchmark randomised \
