@@ -2,7 +2,7 @@
 
 Each row is a run folder laid out as this round's evaluation scripts leave it:
 
-- ``stage1_20deg/train_summary.json``: steps trained and training minutes;
+- ``stage1_20deg/train_summary.json``: the steps trained;
 - ``eval_v1/``, ``eval_randomised/``: ``mamv2xcalib eval --stage 1`` on that benchmark's test split;
   ``eval_v1fresh/``, ``eval_randfresh/``: the same on drives no model trained on (``--benchmark-set
   seed=1 --split train``: scenes are a pure function of (seed, index), so a 320-drive benchmark holds the 80-drive
