@@ -10,7 +10,7 @@ from pathlib import Path
 
 from mamv2xcalib_jax.readers import DataError, FrameRecord, load_frames
 from mamv2xcalib_jax.synthetic.config import BenchmarkConfig, benchmark_preset
-from mamv2xcalib_jax.synthetic.writer import GENERATOR_VERSION, config_record, generate, is_complete
+from mamv2xcalib_jax.synthetic.writer import GENERATOR_VERSION, comparable_record, config_record, generate, is_complete
 
 # The default benchmark of `make train-stage1` (see synthetic.config); `--benchmark NAME` picks
 # another named one.
@@ -19,13 +19,14 @@ _NAMED_FIELDS = ("seed", "scenes", "frames_per_scene", "width", "height")
 
 
 def _unnamed_settings(config: BenchmarkConfig) -> dict:
-    record = config_record(config)["config"]
+    record = comparable_record(config_record(config))["config"]
     return {k: v for k, v in record.items() if k not in _NAMED_FIELDS}
 
 
 def default_benchmark_dir(cache_dir: Path, config: BenchmarkConfig = DEFAULT_BENCHMARK) -> Path:
     """The cache folder of a generated benchmark: named by version, seed, counts and size, plus a
-    digest of every other setting where they differ from v1's (so v1's folder keeps its name)."""
+    digest of every other setting where they differ from v1's (so v1's folder keeps its name);
+    domain fields at their defaults do not enter the digest (``comparable_record``)."""
     name = f"synthetic_v{GENERATOR_VERSION}_seed{config.seed}_{config.scenes}x{config.frames_per_scene}_{config.width}x{config.height}"
     settings = _unnamed_settings(config)
     if settings != _unnamed_settings(DEFAULT_BENCHMARK):

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import pathlib
 
 import cv2
 import numpy as np
@@ -81,6 +82,50 @@ def test_off_domain_leaves_the_v1_benchmark_unchanged(tmp_path, monkeypatch):
     randomised_dir = default_benchmark_dir(tmp_path, benchmark_preset("randomised"))
     assert randomised_dir.name.startswith("synthetic_v1_seed0_80x8_400x225_") and randomised_dir != default_benchmark_dir(
         tmp_path, dataclasses.replace(benchmark_preset("randomised"), domain=DOMAIN))
+
+
+def test_a_mixed_benchmark_draws_each_scene_from_one_of_the_two_worlds(tmp_path):
+    """With randomised_fraction 0.5 every scene's files are byte for byte those of the fully
+    randomised benchmark or of the v1 benchmark of the same seed and size, and both occur."""
+    randomised_config = dataclasses.replace(RANDOMISED_TINY, scenes=8, frames_per_scene=1, width=64, height=48,
+                                            save_depth=False, lidar=TINY_LIDAR)
+    worlds = {"mixed": dataclasses.replace(randomised_config, domain=dataclasses.replace(DOMAIN, randomised_fraction=0.5)),
+              "randomised": randomised_config, "v1": dataclasses.replace(randomised_config, domain=DomainConfig())}
+    for name, config in worlds.items():
+        writer.generate(tmp_path / name, config, progress=False)
+    files = {name: files_of(tmp_path / name) for name in worlds}
+    drawn_from = []
+    for s in range(randomised_config.scenes):
+        iid = f"{s + writer.INFRASTRUCTURE_ID_OFFSET:06d}"
+        scene_files = [pathlib.Path(f"infrastructure-side/image/{iid}.jpg"), pathlib.Path(f"vehicle-side/velodyne/{s:06d}.pcd"),
+                       pathlib.Path(f"infrastructure-side/calib/camera_intrinsic/{iid}.json"),
+                       pathlib.Path(f"infrastructure-side/calib/virtuallidar_to_camera/{iid}.json")]
+        of = {name: [files[name][path] for path in scene_files] for name in worlds}
+        matches = [name for name in ("randomised", "v1") if of[name] == of["mixed"]]
+        assert len(matches) == 1, f"scene {s} matches {matches}"
+        assert writer.scene_domain(worlds["mixed"], s) == (DomainConfig() if matches == ["v1"] else worlds["mixed"].domain)
+        drawn_from.append(matches[0])
+    assert set(drawn_from) == {"randomised", "v1"}
+    assert benchmark_preset("mixed").domain == dataclasses.replace(RANDOMISED_DOMAIN, randomised_fraction=0.5)
+    with pytest.raises(ValueError, match="randomised_fraction"):
+        DomainConfig(randomised_fraction=1.5)
+
+
+def test_a_domain_field_at_its_default_keeps_a_cache_valid_and_its_name(tmp_path):
+    """A benchmark.json written before a domain field existed (the field missing, its default
+    changing nothing) still validates the cache; a field off its default does not. The cache
+    folders' names are pinned: they are where users' generated benchmarks live."""
+    config = dataclasses.replace(RANDOMISED_TINY, scenes=1, frames_per_scene=1, width=32, height=24, save_depth=False)
+    writer.generate(tmp_path, config, progress=False)
+    record = json.loads((tmp_path / "benchmark.json").read_text())
+    del record["config"]["domain"]["randomised_fraction"]
+    (tmp_path / "benchmark.json").write_text(json.dumps(record))
+    assert writer.is_complete(tmp_path, config)
+    assert not writer.is_complete(tmp_path, dataclasses.replace(config, domain=dataclasses.replace(DOMAIN, randomised_fraction=0.5)))
+    names = {name: default_benchmark_dir(tmp_path, benchmark_preset(name)).name for name in ("randomised", "randomised_mounts", "mixed")}
+    assert names == {"randomised": "synthetic_v1_seed0_80x8_400x225_b50ef409ed",
+                     "randomised_mounts": "synthetic_v1_seed0_80x8_400x225_f128ee8f50",
+                     "mixed": "synthetic_v1_seed0_80x8_400x225_f5797bc26a"}
 
 
 def test_parallel_generation_writes_the_same_files(tmp_path):

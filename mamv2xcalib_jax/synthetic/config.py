@@ -2,7 +2,8 @@
 
 ``benchmark_preset("v1")`` is today's default benchmark of ``make train-stage1``;
 ``benchmark_preset("randomised")`` keeps its counts and draws the domain (synthetic.domain) at a
-smaller render size (the cpu network sees 64x128; see experiments/domain_randomisation.md).
+smaller render size (the cpu network sees 64x128; see experiments/domain_randomisation.md);
+``benchmark_preset("mixed")`` draws half of its scenes from each world.
 """
 
 from __future__ import annotations
@@ -61,12 +62,18 @@ def _randomised_mounts() -> BenchmarkConfig:
     return dataclasses.replace(_randomised(), domain=dataclasses.replace(RANDOMISED_DOMAIN, mount_rotation_deg=20.0))
 
 
-BENCHMARK_PRESETS = {"v1": _v1, "randomised": _randomised, "randomised_mounts": _randomised_mounts}
+def _mixed() -> BenchmarkConfig:
+    """Half of the scenes (drawn per scene) from the randomised world, half from the v1 world, all
+    at the randomised benchmark's pixel budget: v1's cameras at 400 x 225."""
+    return dataclasses.replace(_randomised(), domain=dataclasses.replace(RANDOMISED_DOMAIN, randomised_fraction=0.5))
+
+
+BENCHMARK_PRESETS = {"v1": _v1, "randomised": _randomised, "randomised_mounts": _randomised_mounts, "mixed": _mixed}
 
 
 def benchmark_preset(name: str) -> BenchmarkConfig:
-    """The named benchmark (``BENCHMARK_PRESETS``): "v1" (today's default), "randomised" or
-    "randomised_mounts"."""
+    """The named benchmark (``BENCHMARK_PRESETS``): "v1" (today's default), "randomised",
+    "randomised_mounts" or "mixed"."""
     if name not in BENCHMARK_PRESETS:
         raise KeyError(f"unknown benchmark {name!r}; choose from {', '.join(BENCHMARK_PRESETS)}")
     return BENCHMARK_PRESETS[name]()

@@ -59,6 +59,10 @@ class DomainConfig:
     Ranges are (low, high) pairs drawn uniformly unless said otherwise; "log" ranges are drawn
     uniformly in log space. A fraction is the share of scenes that get a condition.
 
+    World: randomised_fraction: the share of scenes drawn from this domain; the others keep the
+      v1 world (``DomainConfig()``: its camera, mount, LiDAR, light and sensor) at the
+      benchmark's size, the same scene as in a v1 benchmark of that seed and size.
+
     Cameras: cameras: the camera models to draw from (() keeps v1's DAIR-like K at the
       benchmark's size). With models, each scene's image is rendered at that model's aspect with
       about ``BenchmarkConfig.width * height`` pixels, K scaled to it; fx uniform in the model's
@@ -124,9 +128,10 @@ class DomainConfig:
     rain_fraction: float = 0.0
     noise_scale: tuple[float, float] = (1.0, 1.0)
     jpeg_quality_min: int = 0
+    randomised_fraction: float = 1.0
 
     def __post_init__(self):
-        fractions = ("distortion_fraction", "vehicle_camera_fraction", "roadside_lidar_fraction", "dusk_fraction",
+        fractions = ("randomised_fraction", "distortion_fraction", "vehicle_camera_fraction", "roadside_lidar_fraction", "dusk_fraction",
                      "overcast_fraction", "fog_fraction", "rain_fraction")
         for name in fractions:
             if not 0.0 <= getattr(self, name) <= 1.0:

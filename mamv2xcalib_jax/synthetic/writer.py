@@ -38,7 +38,7 @@ GENERATOR_VERSION = 1
 BASE_TIMESTAMP_US = 1_626_155_100_000_000  # July 2021, like V2X-Seq
 SCENE_SPACING_US = 3_600_000_000
 INFRASTRUCTURE_ID_OFFSET = 100_000  # infrastructure frame ids differ from vehicle ones, as in the release
-_NIGHT, _SCENE, _FRAME, _SPLIT, _DOMAIN, _LIDAR_MODEL, _JPEG = range(7)  # random streams
+_NIGHT, _SCENE, _FRAME, _SPLIT, _DOMAIN, _LIDAR_MODEL, _JPEG, _WORLD = range(8)  # random streams
 
 
 @dataclasses.dataclass(frozen=True)
@@ -57,10 +57,18 @@ def _rng(config: BenchmarkConfig, *keys: int) -> np.random.Generator:
     return np.random.default_rng(np.random.SeedSequence([config.seed, *keys]))
 
 
+def scene_domain(config: BenchmarkConfig, index: int) -> DomainConfig:
+    """The domain scene ``index`` is drawn from: ``config.domain`` for a share
+    ``domain.randomised_fraction`` of the scenes, the v1 world (``DomainConfig()``) for the rest."""
+    if _rng(config, _WORLD, index).uniform() < config.domain.randomised_fraction:
+        return config.domain
+    return DomainConfig()
+
+
 def benchmark_scene(config: BenchmarkConfig, index: int) -> sc.Scene:
     """Scene ``index`` of the benchmark; a pure function of (seed, index, image size, frames, domain)."""
     night = bool(_rng(config, _NIGHT, index).uniform() < config.night_fraction)
-    domain = config.domain
+    domain = scene_domain(config, index)
     scene = sc.build_scene(_rng(config, _SCENE, index), config.height, config.width, config.frames_per_scene, night,
                            domain.pole_height, domain.pole_pitch_deg, domain.sun_elevation_deg)
     return randomise_scene(scene, domain, config.width * config.height, np.random.SeedSequence([config.seed, _DOMAIN, index]))
@@ -68,7 +76,7 @@ def benchmark_scene(config: BenchmarkConfig, index: int) -> sc.Scene:
 
 def benchmark_lidar(config: BenchmarkConfig, index: int) -> LidarConfig:
     """The LiDAR of scene ``index``."""
-    return draw_lidar(config.domain, config.lidar, _rng(config, _LIDAR_MODEL, index))
+    return draw_lidar(scene_domain(config, index), config.lidar, _rng(config, _LIDAR_MODEL, index))
 
 
 def frame_rng(config: BenchmarkConfig, scene_index: int, frame: int) -> np.random.Generator:
@@ -94,12 +102,26 @@ def config_record(config: BenchmarkConfig) -> dict:
     return {"generator": "mamv2xcalib_jax.synthetic", "version": GENERATOR_VERSION, "seed": config.seed, "config": record}
 
 
+def comparable_record(record: dict) -> dict:
+    """A benchmark.json content with its domain entry cut to the fields that differ from
+    ``DomainConfig()`` (none: no entry). Two records that agree here generate the same files: a
+    field added to ``DomainConfig`` at a default that changes nothing keeps older caches valid
+    (and their folder names, see datasets.default_benchmark_dir)."""
+    defaults = json.loads(json.dumps(dataclasses.asdict(DomainConfig())))
+    record = json.loads(json.dumps(record))
+    domain = {k: v for k, v in record["config"].pop("domain", {}).items() if k not in defaults or defaults[k] != v}
+    if domain:
+        record["config"]["domain"] = domain
+    return record
+
+
 def is_complete(out: str | pathlib.Path, config: BenchmarkConfig) -> bool:
-    """Whether ``out`` holds a finished benchmark generated with exactly this config and version."""
+    """Whether ``out`` holds a finished benchmark generated with this config and version (up to
+    domain fields at their defaults, ``comparable_record``)."""
     path = pathlib.Path(out) / "benchmark.json"
     try:
-        return json.loads(path.read_text()) == json.loads(json.dumps(config_record(config)))
-    except (OSError, ValueError):
+        return comparable_record(json.loads(path.read_text())) == comparable_record(config_record(config))
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
         return False
 
 
@@ -137,7 +159,7 @@ class _SceneFiles:
 def _write_scene(root: pathlib.Path, config: BenchmarkConfig, s: int) -> _SceneFiles:
     """Renders, scans and writes the frames of scene ``s`` (a pure function of config and s)."""
     infra, vehicle = root / "infrastructure-side", root / "vehicle-side"
-    scene = benchmark_scene(config, s)
+    scene, domain = benchmark_scene(config, s), scene_domain(config, s)
     lidar = benchmark_lidar(config, s)
     moving_camera = scene.camera_to_novatel is not None
     view = None if moving_camera else prepare_view(scene)
@@ -162,7 +184,7 @@ def _write_scene(root: pathlib.Path, config: BenchmarkConfig, s: int) -> _SceneF
 
         image_file = infra / "image" / f"{iid}.jpg"
         image_file.parent.mkdir(parents=True, exist_ok=True)
-        quality = draw_jpeg_quality(config.domain, config.jpeg_quality, _rng(config, _JPEG, s, f))
+        quality = draw_jpeg_quality(domain, config.jpeg_quality, _rng(config, _JPEG, s, f))
         if not cv2.imwrite(str(image_file), image[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, quality]):
             raise OSError(f"cannot write {image_file}")
         write_pcd(vehicle / "velodyne" / f"{vid}.pcd", points)
