@@ -56,6 +56,11 @@ def test_train_then_eval_writes_the_table_json_and_one_csv_row_per_sample(tiny_b
             np.testing.assert_allclose(values[within].mean(), subset["mean"], atol=1e-3)
     # The perturbation file fixes the test errors: an initial error the size of +-20 deg rotations.
     assert 3.0 < summaries["initial"]["total"]["mean"] < 35.0
+    # They are the evaluation's (its train.seed), whatever seed the model trained with.
+    assert cli.main(["eval", "--figures", "0", *common, "train.seed=5"]) == 0
+    reseeded = json.loads((out / "results.json").read_text())["stage 1"]["summaries"]["initial"]["total"]["mean"]
+    assert (tiny_benchmark / "perturbations" / "test_20deg_seed5.json").exists()
+    assert reseeded != summaries["initial"]["total"]["mean"]
 
     # calibrate with the trained model: the self-test, the checks, the verdict's exit code and the
     # corrected calibration written back in the V2X-Seq layout it was read from.

@@ -94,8 +94,10 @@ def run(args: argparse.Namespace) -> int:
     started = time.perf_counter()
     frames = load_split_frames(root, args.split)
 
-    def evaluate(stages, config, max_deg):
-        loader = BatchLoader(frames, config.data, args.split, config.train.seed, max_deg,
+    # The perturbations are the evaluation's (its config's train.seed), not each model's
+    # training seed, so that models trained with different seeds meet the same samples.
+    def evaluate(stages, config, max_deg, seed):
+        loader = BatchLoader(frames, config.data, args.split, seed, max_deg,
                              perturbation_dir=root / "perturbations", pad_to_multiple=mesh.devices.size, one_pass=True)
         with contextlib.closing(loader):
             result = run_cascade(stages, loader, mesh, total=len(loader), progress=not args.no_progress,
@@ -113,7 +115,7 @@ def run(args: argparse.Namespace) -> int:
                              f"{[(str(p), s.config.data.preparation) for p, s in zip(paths, stages)]}")
         max_deg = args.max_deg if args.max_deg is not None else config.train.max_deg
         report[name] = {"drives_seen_in_training": check_unseen_drives(paths, root, frames, args.split)}
-        loader, result = evaluate(stages, config, max_deg)
+        loader, result = evaluate(stages, config, max_deg, eval_config.train.seed)
         summaries = {label: summarize(errors) for label, errors in result.errors.items()}
         # On sequences, the stage-1 model of the same range on the same samples: its last frame's
         # estimate and the mean of its T estimates (the paper's fusion baselines), and with a solver
@@ -123,7 +125,7 @@ def run(args: argparse.Namespace) -> int:
             single_frame = restore_stage(stage1, config, args.checkpoint)
             fusions = ("last", "mean") + (("profile",) if single_frame.config.model.rotation_head != "regress" else ())
             for baseline in (fused_stage(single_frame, fusion) for fusion in fusions):
-                _, baseline_result = evaluate([baseline], config, max_deg)
+                _, baseline_result = evaluate([baseline], config, max_deg, eval_config.train.seed)
                 if not np.array_equal(baseline_result.sample_ids, result.sample_ids):
                     raise RuntimeError("the fusion baseline saw other samples than the cascade")
                 result.errors[baseline.label] = baseline_result.errors[baseline.label]
