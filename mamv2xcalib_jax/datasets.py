@@ -9,12 +9,11 @@ import os
 from pathlib import Path
 
 from mamv2xcalib_jax.readers import DataError, FrameRecord, load_frames
-from mamv2xcalib_jax.synthetic.config import BenchmarkConfig, benchmark_preset
+from mamv2xcalib_jax.synthetic.config import DEFAULT_BENCHMARK, BenchmarkConfig, benchmark_preset
 from mamv2xcalib_jax.synthetic.writer import GENERATOR_VERSION, comparable_record, config_record, generate, is_complete
 
-# The default benchmark of `make train-stage1` (see synthetic.config); `--benchmark NAME` picks
-# another named one.
-DEFAULT_BENCHMARK = benchmark_preset("v1")
+# DEFAULT_BENCHMARK (synthetic.config) is what `make train-stage1` trains on; `--benchmark NAME`
+# picks a named one.
 _NAMED_FIELDS = ("seed", "scenes", "frames_per_scene", "width", "height")
 
 
@@ -29,7 +28,7 @@ def default_benchmark_dir(cache_dir: Path, config: BenchmarkConfig = DEFAULT_BEN
     domain fields at their defaults do not enter the digest (``comparable_record``)."""
     name = f"synthetic_v{GENERATOR_VERSION}_seed{config.seed}_{config.scenes}x{config.frames_per_scene}_{config.width}x{config.height}"
     settings = _unnamed_settings(config)
-    if settings != _unnamed_settings(DEFAULT_BENCHMARK):
+    if settings != _unnamed_settings(benchmark_preset("v1")):
         name += "_" + hashlib.sha256(json.dumps(settings, sort_keys=True).encode()).hexdigest()[:10]
     return Path(cache_dir) / name
 

@@ -108,15 +108,16 @@ def _train_preset(name: str, stage: int) -> TrainConfig:
     if name == "cpu":
         # Sized for ~30 minutes of stage 1 on a 2-core CPU (about 8.5 steps/s at batch 8; the time
         # budget stops a slower machine early), see experiments/RESULTS.md for the measured curve.
+        # The flow loss makes the solver head's flow geometric (RESULTS.md, Rounds 5 and 11).
         if stage == 1:
             return TrainConfig(stage=1, learning_rate=5e-4, schedule="cosine", warmup_steps=300,
                                max_steps=14000, time_budget_minutes=30.0, checkpoint_every=1000, eval_every=2000,
-                               log_every=20)
+                               log_every=20, flow_weight=0.5)
         # Stage 2: about 1,500 frozen-phase steps (18 epochs of 84 sequence batches), then all
         # parameters at the lower rate.
         return TrainConfig(stage=2, learning_rate=3e-4, schedule="cosine", warmup_steps=100, max_steps=3000,
                            unfreeze_epoch=18, unfreeze_learning_rate=5e-5, time_budget_minutes=20.0,
-                           checkpoint_every=500, eval_every=1000, log_every=20)
+                           checkpoint_every=500, eval_every=1000, log_every=20, flow_weight=0.5)
     raise KeyError(f"unknown preset {name!r}; choose from {', '.join(PRESET_NAMES)}")
 
 
@@ -155,14 +156,13 @@ NAMED_RUNS: dict[str, tuple[str, int, tuple[str, ...]]] = {
     "cpu_stage1_5deg": ("cpu", 1, ("train.max_deg=5", "train.max_steps=5000", "train.time_budget_minutes=15",
                                    "train.init_from=runs/cpu/stage1_10deg")),
     "cpu_stage2_20deg": ("cpu", 2, ()),
-    # The solver head with the flow loss (RESULTS.md, Round 10: B on v1, MD with --benchmark-set scenes=320,
-    # DRN with --benchmark randomised --benchmark-set scenes=320: the best network on the real frames so far)
-    "cpu_flow_stage1_20deg": ("cpu", 1, ("model.rotation_head=regress+solver", "train.flow_weight=0.5")),
-    # For real cameras: train it on the randomised benchmark (RESULTS.md, Round 5):
+    # The cpu preset before Round 11: the FC head (the release's) without the flow loss.
+    "cpu_regress_stage1_20deg": ("cpu", 1, ("model.rotation_head=regress", "train.flow_weight=0.0")),
+    # With photometric augmentation (RESULTS.md, Round 5: A on the randomised benchmark):
     # mamv2xcalib train --config experiments/cpu_real_stage1_20deg.json --benchmark randomised \
     #   --benchmark-set scenes=320 --run-dir runs/real
     "cpu_real_stage1_20deg": ("cpu", 1, (
-        "model.rotation_head=regress+solver", "train.flow_weight=0.5", "data.augment_brightness=0.3",
+        "data.augment_brightness=0.3",
         "data.augment_contrast=0.3", "data.augment_gamma=0.3", "data.augment_blur=1.0", "data.augment_noise=0.03",
         "data.augment_jpeg_quality=40")),
     "paper_stage1_20deg": ("paper", 1, ()),

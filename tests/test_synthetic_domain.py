@@ -68,7 +68,7 @@ def frame_image(config: BenchmarkConfig, s: int, f: int) -> np.ndarray:
 # Off: v1 unchanged.
 def test_off_domain_leaves_the_v1_benchmark_unchanged(tmp_path, monkeypatch):
     """DomainConfig() generates exactly what the generator writes without the randomisation step;
-    benchmark.json keeps v1's record, and the cached default keeps its folder name."""
+    benchmark.json keeps v1's record, and the cached v1 benchmark keeps its folder name."""
     writer.generate(tmp_path / "v1", V1_TINY, progress=False)
     monkeypatch.setattr(writer, "randomise_scene", lambda scene, *args: scene)
     writer.generate(tmp_path / "bypassed", V1_TINY, progress=False)
@@ -77,8 +77,7 @@ def test_off_domain_leaves_the_v1_benchmark_unchanged(tmp_path, monkeypatch):
     assert record["version"] == 1 and "domain" not in record["config"]
     assert writer.is_complete(tmp_path / "v1", V1_TINY)
     assert not writer.is_complete(tmp_path / "v1", dataclasses.replace(V1_TINY, domain=DomainConfig(fog_fraction=0.5)))
-    assert benchmark_preset("v1") == DEFAULT_BENCHMARK
-    assert default_benchmark_dir(tmp_path).name == "synthetic_v1_seed0_80x8_480x272"
+    assert default_benchmark_dir(tmp_path, benchmark_preset("v1")).name == "synthetic_v1_seed0_80x8_480x272"
     randomised_dir = default_benchmark_dir(tmp_path, benchmark_preset("randomised"))
     assert randomised_dir.name.startswith("synthetic_v1_seed0_80x8_400x225_") and randomised_dir != default_benchmark_dir(
         tmp_path, dataclasses.replace(benchmark_preset("randomised"), domain=DOMAIN))
@@ -126,6 +125,9 @@ def test_a_domain_field_at_its_default_keeps_a_cache_valid_and_its_name(tmp_path
     assert names == {"randomised": "synthetic_v1_seed0_80x8_400x225_b50ef409ed",
                      "randomised_mounts": "synthetic_v1_seed0_80x8_400x225_f128ee8f50",
                      "mixed": "synthetic_v1_seed0_80x8_400x225_f5797bc26a"}
+    # The default: the randomised world at 320 drives, in the folder of `--benchmark randomised --benchmark-set scenes=320`.
+    assert DEFAULT_BENCHMARK == dataclasses.replace(benchmark_preset("randomised"), scenes=320)
+    assert default_benchmark_dir(tmp_path).name == "synthetic_v1_seed0_320x8_400x225_b50ef409ed"
 
 
 def test_parallel_generation_writes_the_same_files(tmp_path):

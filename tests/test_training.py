@@ -148,7 +148,7 @@ def test_stage2_on_a_solver_head_starts_from_every_stage1_module_and_refuses_ano
     for name, params in stage1["params"].items():
         assert leaves_equal(params, start["params"][name]), name
     # A regress stage-1 model lacks the confidence head a solver stage 2 needs.
-    run_trainer(tiny_config(1, "train.max_steps=1"), tmp_path / "regress", tiny_benchmark)
+    run_trainer(tiny_config(1, "train.max_steps=1", "model.rotation_head=regress"), tmp_path / "regress", tiny_benchmark)
     config = tiny_config(2, "model.rotation_head=solver", f"train.stage1_checkpoint={tmp_path / 'regress' / 'stage1_20deg'}")
     trainer = loop.Trainer(config, tmp_path / "solver", frames, [], tiny_benchmark, progress=False)
     with pytest.raises(ValueError, match="has no confidence_head"):

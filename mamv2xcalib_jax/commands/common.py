@@ -24,8 +24,9 @@ def add_common_arguments(parser: argparse.ArgumentParser) -> None:
                         help="a V2X-Seq, TUMTraf-V2X or frame folder; default: the cached synthetic benchmark")
     parser.add_argument("--cache-dir", type=Path, default=Path("data_cache"),
                         help="where the default synthetic benchmark is generated and cached")
-    parser.add_argument("--benchmark", default="v1", choices=sorted(BENCHMARK_PRESETS),
-                        help="without --data: the named synthetic benchmark (generated once into --cache-dir)")
+    parser.add_argument("--benchmark", default=None, choices=sorted(BENCHMARK_PRESETS),
+                        help="without --data: the named synthetic benchmark (generated once into --cache-dir); "
+                             "default: the randomised world at 320 drives (synthetic.config.DEFAULT_BENCHMARK)")
     parser.add_argument("--benchmark-set", nargs="*", default=[], metavar="FIELD=VALUE",
                         help="without --data: benchmark overrides, e.g. scenes=320 domain.fog_fraction=0.3")
     parser.add_argument("--run-dir", type=Path, default=Path("runs/cpu"), help="folder of the run's models")
@@ -50,13 +51,15 @@ def config_from_args(args: argparse.Namespace, stage: int):
 
 
 def benchmark_from_args(args: argparse.Namespace):
-    """The synthetic benchmark that --benchmark and --benchmark-set name (used without --data)."""
+    """The synthetic benchmark that --benchmark and --benchmark-set name (used without --data);
+    without --benchmark, ``DEFAULT_BENCHMARK``."""
     from mamv2xcalib_jax.config import override
-    from mamv2xcalib_jax.synthetic.config import benchmark_preset
+    from mamv2xcalib_jax.synthetic.config import DEFAULT_BENCHMARK, benchmark_preset
 
-    if args.data is not None and (args.benchmark != "v1" or args.benchmark_set):
+    if args.data is not None and (args.benchmark is not None or args.benchmark_set):
         raise ValueError("--benchmark and --benchmark-set choose the synthetic benchmark; they do not apply with --data")
-    return override(benchmark_preset(args.benchmark), args.benchmark_set)
+    base = DEFAULT_BENCHMARK if args.benchmark is None else benchmark_preset(args.benchmark)
+    return override(base, args.benchmark_set)
 
 
 def configure_logging() -> None:

@@ -188,8 +188,11 @@ def paper() -> ModelConfig:
 
 
 def cpu() -> ModelConfig:
-    """A small network for 2-core CPU training: 64x128 input, 8x16 features, narrow trunks."""
+    """A small network for 2-core CPU training: 64x128 input, 8x16 features, narrow trunks, and the
+    rotation solved from the flow then refined by the FC head (``regress+solver``; experiments/RESULTS.md,
+    Round 11)."""
     return ModelConfig(
+        rotation_head="regress+solver",
         height=64,
         width=128,
         iters_stage1=4,

@@ -1,9 +1,10 @@
 """What the generator writes (``BenchmarkConfig``) and the named benchmarks; no I/O library.
 
-``benchmark_preset("v1")`` is today's default benchmark of ``make train-stage1``;
+``benchmark_preset("v1")`` is the default benchmark of Rounds 1-10 (80 drives, one kind of camera);
 ``benchmark_preset("randomised")`` keeps its counts and draws the domain (synthetic.domain) at a
 smaller render size (the cpu network sees 64x128; see experiments/domain_randomisation.md);
-``benchmark_preset("mixed")`` draws half of its scenes from each world.
+``benchmark_preset("mixed")`` draws half of its scenes from each world. ``DEFAULT_BENCHMARK``,
+what ``make train-stage1`` trains on, is the randomised world at 320 drives.
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ class BenchmarkConfig:
 
 
 def _v1() -> BenchmarkConfig:
-    """Today's default benchmark: 80 short drives through different intersections (scene
+    """The default benchmark of Rounds 1-10: 80 short drives through different intersections (scene
     diversity is what the models generalise from; 8 frames still make consecutive sequences) at
     480x272 (the cpu network sees 64x128)."""
     return BenchmarkConfig(scenes=80, frames_per_scene=8, seed=0, width=480, height=272)
@@ -72,8 +73,14 @@ BENCHMARK_PRESETS = {"v1": _v1, "randomised": _randomised, "randomised_mounts": 
 
 
 def benchmark_preset(name: str) -> BenchmarkConfig:
-    """The named benchmark (``BENCHMARK_PRESETS``): "v1" (today's default), "randomised",
+    """The named benchmark (``BENCHMARK_PRESETS``): "v1" (the default of Rounds 1-10), "randomised",
     "randomised_mounts" or "mixed"."""
     if name not in BENCHMARK_PRESETS:
         raise KeyError(f"unknown benchmark {name!r}; choose from {', '.join(BENCHMARK_PRESETS)}")
     return BENCHMARK_PRESETS[name]()
+
+
+# What `make train-stage1` trains on and `make eval` tests on without --data or --benchmark: the
+# randomised world at 320 drives, the world whose networks moved the real frames most (RESULTS.md,
+# Rounds 10 and 11); generated in about 12 minutes on a 2-core CPU, once.
+DEFAULT_BENCHMARK = dataclasses.replace(_randomised(), scenes=320)
