@@ -34,7 +34,8 @@ def test_residual_stage2_starts_at_the_mean_of_the_stage1_estimates():
         "height=32", "width=64", "iters_stage1=2", "iters_stage2=2", "frames=3", "encoder_widths=8,8,8,8",
         "feature_dim=8", "hidden_dim=8", "context_dim=8", "corr_levels=2", "corr_radius=2",
         "motion_dims=8,8,8,8,8", "flow_head_dim=8", "stage1_head_dims=8,8", "temporal_head_dims=8,8,8",
-        "patch_size=4", "embed_dim=8", "mamba.depth=1", "mamba.d_state=2", "mamba.dt_rank=2", "temporal_residual=true"])
+        "patch_size=4", "embed_dim=8", "mamba.depth=1", "mamba.d_state=2", "mamba.dt_rank=2", "temporal_residual=true",
+        "rotation_head=regress"])  # the solver heads' stage 2 starts at the profile fusion instead (test_models_rotation_heads)
     one, two = init_variables(config, 1, jax.random.PRNGKey(0)), init_variables(config, 2, jax.random.PRNGKey(1))
     params = dict(two["params"])
     for name in ("rgb_encoder", "context_encoder", "depth_encoder", "update_block", "stage1_head"):
