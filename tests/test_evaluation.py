@@ -113,7 +113,7 @@ def test_profile_fusion_of_a_solver_head_weights_frames_by_their_cells():
     assert errors["profile"] < 0.01, errors  # the decoy frame's cells weigh nothing
     assert errors["mean"] > 3.0, errors  # averaging counts the decoy frame's estimate as much as the others
     with pytest.raises(ValueError, match="needs a solver rotation head"):
-        CascadeStage("x", model, {}, experiment_preset("cpu", 1, TINY_MODEL), "profile")
+        CascadeStage("x", model, {}, experiment_preset("cpu", 1, TINY_MODEL + ["model.rotation_head=regress"]), "profile")
 
 
 SCRIPT = """
