@@ -130,6 +130,20 @@ def test_transforms_invert_and_compose():
     np.testing.assert_allclose(np.asarray(g.transform_points(T1, points)), homogeneous[:, :3], atol=1e-5)
 
 
+def test_rotate_points_is_the_matrix_product_batched_jitted_and_differentiated():
+    rng = np.random.default_rng(7)
+    M = rng.normal(size=(2, 5, 3, 3)).astype(np.float32)  # any matrices, batched over [2, 5]
+    points = rng.normal(size=(2, 5, 11, 3)).astype(np.float32)
+    expected = np.einsum("abij,abnj->abni", M.astype(np.float64), points.astype(np.float64))
+    np.testing.assert_allclose(np.asarray(jax.jit(g.rotate_points)(M, points)), expected, rtol=1e-5, atol=1e-5)
+    one = jax.vmap(g.rotate_points, in_axes=(None, 0))(M[0, 0], points[0])  # one matrix for 5 clouds
+    np.testing.assert_allclose(np.asarray(one), np.einsum("ij,bnj->bni", M[0, 0], points[0]), rtol=1e-5, atol=1e-5)
+    # d/dM sum(w * M p) = sum_n w_n p_n^T, a closed form.
+    weights = rng.normal(size=points.shape).astype(np.float32)
+    grad = jax.grad(lambda m: jnp.sum(weights * g.rotate_points(m, points)))(M)
+    np.testing.assert_allclose(np.asarray(grad), np.einsum("abni,abnj->abij", weights, points), rtol=1e-4, atol=1e-4)
+
+
 K = np.array([[50.0, 0, 31.5], [0, 48.0, 20.2], [0, 0, 1]], dtype=np.float32)
 
 
