@@ -71,7 +71,7 @@ def synthetic_cells(split_dir: pathlib.Path) -> str:
     summaries = stage1_summaries(split_dir)
     if summaries is None:
         return DASH
-    (estimate_name,) = [name for name in summaries if name.startswith("stage 1") and "," not in name]
+    (estimate_name,) = [name for name in summaries if name.startswith("stage 1") and "<=" not in name]
     total = summaries[estimate_name]["total"]
     with open(split_dir / "stage_1_samples.csv", newline="") as handle:
         errors = [float(row[f"{estimate_name} total"]) for row in csv.DictReader(handle)]

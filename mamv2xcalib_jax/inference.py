@@ -33,7 +33,7 @@ from mamv2xcalib_jax.checkpoints import restore_variables
 from mamv2xcalib_jax.config import from_dict
 from mamv2xcalib_jax.devices import replicate, shard_batch, to_host
 from mamv2xcalib_jax.experiment import ExperimentConfig
-from mamv2xcalib_jax.geometry import matrix_to_quaternion, perturbed_depth, quaternion_to_matrix
+from mamv2xcalib_jax.geometry import matrix_to_quaternion, mean_quaternion, perturbed_depth, quaternion_to_matrix
 from mamv2xcalib_jax.metrics import rotation_errors
 from mamv2xcalib_jax.models.heads import fuse_frame_corrections, grid_intrinsics
 from mamv2xcalib_jax.models.network import build_model
@@ -78,6 +78,9 @@ class CascadeStage:
     table: "last" keeps the last frame's estimate, "mean" averages the T estimates, "profile" (a
     solver head only) solves once on the T frames' summed attitude profiles
     (``models.heads.fuse_frame_corrections``).
+
+    ``mirror`` also runs the network on the left-right mirrored inputs and averages the two
+    estimates (:func:`mirror_averaged`).
     """
 
     label: str
@@ -85,10 +88,13 @@ class CascadeStage:
     variables: dict
     config: ExperimentConfig
     fusion: str | None = None
+    mirror: bool = False
 
     def __post_init__(self) -> None:
         if self.fusion is not None and self.fusion not in FUSIONS:
             raise ValueError(f"fusion must be one of {FUSIONS} or None, got {self.fusion!r}")
+        if self.mirror and self.fusion is not None:
+            raise ValueError(f"mirror averaging runs on the network's own samples, not with fusion {self.fusion!r}")
         if self.fusion == "profile" and self.config.model.rotation_head == "regress":
             raise ValueError(f"fusion 'profile' needs a solver rotation head; {self.label} has 'regress'")
 
@@ -100,19 +106,52 @@ def make_stage_predictor(stage: CascadeStage) -> Callable[[dict, dict, jax.Array
     The function is cached per (network, config, fusion), so that repeated validations during
     training reuse one compilation.
     """
-    return _predictor(stage.model, stage.config, stage.fusion)
+    return _predictor(stage.model, stage.config, stage.fusion, stage.mirror)
 
 
 _rotation_errors = jax.jit(rotation_errors)
 
 
+def mirrored_intrinsics(intrinsics: jax.Array, width: int) -> jax.Array:
+    """The intrinsics of the left-right mirrored image: u -> width - u, i.e. the camera-frame
+    points' x negated and cx -> width - cx (the skew changes sign). [..., 3, 3] -> [..., 3, 3]."""
+    return intrinsics.at[..., 0, 2].set(width - intrinsics[..., 0, 2]).at[..., 0, 1].multiply(-1.0)
+
+
+def mirror_averaged(estimate: Callable[[jax.Array, jax.Array, jax.Array], jax.Array], image: jax.Array,
+                    depth: jax.Array, intrinsics: jax.Array) -> jax.Array:
+    """The mean of a rotation estimate on the inputs and on their left-right mirror image.
+
+    Mirroring the image and depth map is the same scene with x negated (S = diag(-1, 1, 1)) seen
+    through :func:`mirrored_intrinsics`; a rotation R of the points becomes S R S there, whose
+    quaternion (w, x, y, z) is (w, x, -y, -z). So the mirrored estimate, mapped back, estimates the
+    same correction from another view of the data, and errors that are not mirror-symmetric cancel
+    in the mean (``geometry.mean_quaternion``).
+
+    Args: estimate: (image [N,H,W,3], depth [N,H,W,1], intrinsics [N,3,3]) -> unit quaternions [N, 4];
+      image, depth, intrinsics as it takes them. Returns: [N, 4] unit (w, x, y, z).
+    """
+    direct = estimate(image, depth, intrinsics)
+    mirrored = estimate(image[..., ::-1, :], depth[..., ::-1, :], mirrored_intrinsics(intrinsics, image.shape[-2]))
+    back = mirrored * jnp.array([1.0, 1.0, -1.0, -1.0], mirrored.dtype)
+    return mean_quaternion(jnp.stack([direct, back]), axis=0)
+
+
+def _estimate(model: nn.Module, variables: dict, image: jax.Array, depth: jax.Array,
+              intrinsics: jax.Array) -> jax.Array:
+    """The network's final quaternion [B, 4] in inference mode."""
+    return final_prediction(model.apply(variables, image, depth, train=False, intrinsics=intrinsics))
+
+
 @functools.lru_cache(maxsize=32)
-def _predictor(model: nn.Module, config: ExperimentConfig, fusion: str | None):
+def _predictor(model: nn.Module, config: ExperimentConfig, fusion: str | None, mirror: bool = False):
     def predict(variables: dict, batch: dict, rotation: jax.Array) -> jax.Array:
         image, depth = network_inputs(batch, rotation, config)
         if fusion is None:
-            output = model.apply(variables, image, depth, train=False, intrinsics=batch["intrinsics"])
-            return quaternion_to_matrix(final_prediction(output))
+            estimate = functools.partial(_estimate, model, variables)
+            if mirror:
+                return quaternion_to_matrix(mirror_averaged(estimate, image, depth, batch["intrinsics"]))
+            return quaternion_to_matrix(estimate(image, depth, batch["intrinsics"]))
         batch_size, frames = image.shape[:2]
         fold = lambda x: x.reshape((batch_size * frames,) + x.shape[2:])  # noqa: E731
         output = model.apply(variables, fold(image), fold(depth), train=False, intrinsics=fold(batch["intrinsics"]))
@@ -201,11 +240,11 @@ def find_stage_runs(run_dir: Path, stage: int) -> list[Path]:
 
 
 def restore_stage(path: Path, eval_config: ExperimentConfig, which: str = "best",
-                  fusion: str | None = None) -> CascadeStage:
+                  fusion: str | None = None, mirror: bool = False) -> CascadeStage:
     """A cascade stage from a run folder: the network of its own config, its best (or last)
     checkpoint, and the evaluation's data settings at that network's input size and with its input
-    preparation (``data.preparation``). ``fusion`` runs a stage-1 model on sequences (see
-    ``CascadeStage``)."""
+    preparation (``data.preparation``). ``fusion`` runs a stage-1 model on sequences, ``mirror``
+    averages it with its mirrored view (see ``CascadeStage``)."""
     variables, record, step = restore_variables(path, which)
     trained = from_dict(ExperimentConfig, record["config"])
     # The network sees its inputs prepared as it was trained (or imported) with.
@@ -213,7 +252,9 @@ def restore_stage(path: Path, eval_config: ExperimentConfig, which: str = "best"
                                release_canvas=trained.data.release_canvas)
     config = dataclasses.replace(eval_config, model=trained.model, train=trained.train, data=data).resolve()
     label = f"stage {trained.train.stage} +-{trained.train.max_deg:g}deg (step {step})"
-    stage = CascadeStage(label, build_model(trained.model, trained.train.stage), variables, config)
+    if mirror:
+        label += ", mirror-averaged"
+    stage = CascadeStage(label, build_model(trained.model, trained.train.stage), variables, config, mirror=mirror)
     return stage if fusion is None else fused_stage(stage, fusion)
 
 

@@ -33,6 +33,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--network-passes", type=int, default=None, metavar="N",
                         help="run the cascade N times, each from its previous estimate; with --refine each pass's "
                              "estimate is also a refinement start (default: 2 with --refine, 1 without)")
+    parser.add_argument("--mirror-average", action="store_true",
+                        help="run each network also on the left-right mirrored frame and average the two estimates")
     parser.add_argument("--refine-set", nargs="*", default=[], metavar="FIELD=VALUE",
                         help="RefineConfig overrides, e.g. search_deg=3 steps=60")
     parser.add_argument("--split", default=None, help="only this split of the data (default: all frames)")
@@ -94,7 +96,7 @@ def run(args: argparse.Namespace) -> int:
     folders = _data_folders(args)
     config = config_from_args(args, stage=1)
     mesh = data_mesh()
-    stages = tuple(restore_stage(args.run_dir / name, config, args.checkpoint) for name in args.models or ())
+    stages = tuple(restore_stage(args.run_dir / name, config, args.checkpoint, mirror=args.mirror_average) for name in args.models or ())
     if stages:
         config = stages[0].config
     refine = override(RefineConfig(), args.refine_set) if args.refine or args.refine_set else None

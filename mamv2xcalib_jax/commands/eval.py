@@ -35,6 +35,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--max-deg", type=float, default=None,
                         help="perturbation range of the test set (default: the first model's range)")
     parser.add_argument("--checkpoint", default="best", choices=("best", "last"))
+    parser.add_argument("--mirror-average", action="store_true",
+                        help="run each model also on the left-right mirrored samples and average the two estimates")
     parser.add_argument("--figures", type=int, default=4, help="reprojection pictures to draw")
     parser.add_argument("--max-batches", type=int, default=None, help="evaluate only this many batches")
     parser.add_argument("--near-distance", type=float, default=10.0, metavar="METRES",
@@ -106,7 +108,7 @@ def run(args: argparse.Namespace) -> int:
 
     for name, paths in cascades.items():
         eval_config = config_from_args(args, stage=int(name[-1]) if name != "custom" else 1)
-        stages = [restore_stage(path, eval_config, args.checkpoint) for path in paths]
+        stages = [restore_stage(path, eval_config, args.checkpoint, mirror=args.mirror_average) for path in paths]
         config = stages[0].config
         if len({s.config.data.frames for s in stages}) != 1:
             raise ValueError(f"cascade {name} mixes single-frame and sequence models: {[str(p) for p in paths]}")
