@@ -103,7 +103,7 @@ def make_stage_predictor(stage: CascadeStage) -> Callable[[dict, dict, jax.Array
     """A jitted ``predict(variables, batch, rotation) -> correction [B, 3, 3]`` in inference mode.
 
     ``rotation`` [B, 3, 3] is the rotation of the camera-frame points the depth map is built with.
-    The function is cached per (network, config, fusion), so that repeated validations during
+    The function is cached per (network, config, fusion, mirror), so that repeated validations during
     training reuse one compilation.
     """
     return _predictor(stage.model, stage.config, stage.fusion, stage.mirror)
