@@ -57,7 +57,7 @@ def point_cloud_loss(
     """
     residual = quaternion_multiply(quaternion_conjugate(target), prediction)
     R = quaternion_to_matrix(residual)
-    moved = points @ jnp.swapaxes(R, -1, -2)  # a matmul: its gradient is cheaper than rotate_points'
+    moved = points @ jnp.swapaxes(R, -1, -2)
     return masked_mean(safe_norm(moved - points), mask)
 
 

@@ -32,15 +32,9 @@ def invert_transform(T: jax.Array) -> jax.Array:
 
 def transform_points(T: jax.Array, points: jax.Array) -> jax.Array:
     """Apply a transform to points. T: [..., 4, 4]; points: [..., N, 3] -> [..., N, 3]."""
-    return rotate_points(T[..., :3, :3], points) + T[..., None, :3, 3]
+    return points @ jnp.swapaxes(T[..., :3, :3], -1, -2) + T[..., None, :3, 3]
 
 
 def rotate_points(R: jax.Array, points: jax.Array) -> jax.Array:
-    """Apply a 3x3 matrix to points (a rotation about the origin, or intrinsics).
-
-    R: [..., 3, 3]; points: [..., N, 3] -> [..., N, 3], ``points @ R^T``. Written as three
-    broadcast multiply-adds rather than a matmul: XLA:CPU runs a batched matmul with a
-    contraction of 3 about ten times slower than the fused elementwise loop (RESULTS.md, Round 12).
-    """
-    R = R[..., None, :, :]  # [..., 1, 3, 3]
-    return sum(points[..., j : j + 1] * R[..., j] for j in range(3))
+    """Rotate points about the origin. R: [..., 3, 3]; points: [..., N, 3] -> [..., N, 3]."""
+    return points @ jnp.swapaxes(R, -1, -2)
