@@ -33,7 +33,8 @@ from mamv2xcalib_jax.checkpoints import restore_variables
 from mamv2xcalib_jax.config import from_dict
 from mamv2xcalib_jax.devices import replicate, shard_batch, to_host
 from mamv2xcalib_jax.experiment import ExperimentConfig
-from mamv2xcalib_jax.geometry import matrix_to_quaternion, mean_quaternion, perturbed_depth, quaternion_to_matrix
+from mamv2xcalib_jax.geometry import (matrix_to_quaternion, mean_quaternion, mirrored_intrinsics, perturbed_depth,
+                                     quaternion_to_matrix)
 from mamv2xcalib_jax.metrics import rotation_errors
 from mamv2xcalib_jax.models.heads import fuse_frame_corrections, grid_intrinsics
 from mamv2xcalib_jax.models.network import build_model
@@ -112,12 +113,6 @@ def make_stage_predictor(stage: CascadeStage) -> Callable[[dict, dict, jax.Array
 _rotation_errors = jax.jit(rotation_errors)
 
 
-def mirrored_intrinsics(intrinsics: jax.Array, width: int) -> jax.Array:
-    """The intrinsics of the left-right mirrored image: u -> width - u, i.e. the camera-frame
-    points' x negated and cx -> width - cx (the skew changes sign). [..., 3, 3] -> [..., 3, 3]."""
-    return intrinsics.at[..., 0, 2].set(width - intrinsics[..., 0, 2]).at[..., 0, 1].multiply(-1.0)
-
-
 def mirror_averaged(estimate: Callable[[jax.Array, jax.Array, jax.Array], jax.Array], image: jax.Array,
                     depth: jax.Array, intrinsics: jax.Array) -> jax.Array:
     """The mean of a rotation estimate on the inputs and on their left-right mirror image.
@@ -144,7 +139,7 @@ def _estimate(model: nn.Module, variables: dict, image: jax.Array, depth: jax.Ar
 
 
 @functools.lru_cache(maxsize=32)
-def _predictor(model: nn.Module, config: ExperimentConfig, fusion: str | None, mirror: bool = False):
+def _predictor(model: nn.Module, config: ExperimentConfig, fusion: str | None, mirror: bool):
     def predict(variables: dict, batch: dict, rotation: jax.Array) -> jax.Array:
         image, depth = network_inputs(batch, rotation, config)
         if fusion is None:

@@ -5,7 +5,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from mamv2xcalib_jax import geometry as g
-from mamv2xcalib_jax.inference import mirror_averaged, mirrored_intrinsics
+from mamv2xcalib_jax.geometry import mirrored_intrinsics
+from mamv2xcalib_jax.inference import mirror_averaged
 
 S = np.diag([-1.0, 1.0, 1.0]).astype(np.float32)  # x -> -x
 K = np.array([[40.0, 0.0, 70.3], [0.0, 38.0, 30.1], [0.0, 0.0, 1.0]], np.float32)

@@ -14,6 +14,7 @@ from mamv2xcalib_jax.geometry.projection import (
     perturbed_depth,
     project_points,
     rotation_homography,
+    mirrored_intrinsics,
     scale_intrinsics,
 )
 from mamv2xcalib_jax.geometry.rotations import (
@@ -81,6 +82,7 @@ __all__ = [
     "rotation_homography",
     "safe_norm",
     "sample_rotation_perturbation",
+    "mirrored_intrinsics",
     "scale_intrinsics",
     "solve_attitude_profile",
     "top_eigenvector",

@@ -86,6 +86,12 @@ def depth_map(
     return image.reshape(height, width, 1)
 
 
+def mirrored_intrinsics(intrinsics: jax.Array, width: int) -> jax.Array:
+    """The intrinsics of the left-right mirrored image: u -> width - u, i.e. the camera-frame
+    points' x negated and cx -> width - cx (the skew changes sign). [..., 3, 3] -> [..., 3, 3]."""
+    return intrinsics.at[..., 0, 2].set(width - intrinsics[..., 0, 2]).at[..., 0, 1].multiply(-1.0)
+
+
 def rotation_homography(K: jax.Array, R: jax.Array) -> jax.Array:
     """Pixel map H = K R K^-1 induced by rotating the camera-frame points by R.
 
