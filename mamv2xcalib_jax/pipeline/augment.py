@@ -1,11 +1,14 @@
-"""Photometric augmentation of training images: blur, noise, brightness, contrast, gamma, JPEG.
+"""Augmentation of training samples: photometric (blur, noise, brightness, contrast, gamma, JPEG) and
+the left-right mirror.
 
-Only pixel values change (no warp, crop or flip), so points, intrinsics and extrinsic stay exact.
-The operations run in camera order (optics blur, sensor noise, tone, compression) on the image at
+The photometric operations change only pixel values, so points, intrinsics and extrinsic stay exact.
+The mirror changes all of them together (``mirror_samples``), so a mirrored sample is an exact sample
+of the mirrored world. The photometric operations run in camera order (optics blur, sensor noise, tone, compression) on the image at
 the network resolution; each is applied with probability ``DataConfig.augment_probability`` at a
 magnitude drawn within its bound. The T frames of a sample (one camera) share the drawn choices
 and magnitudes; noise and compression are drawn per frame. Everything is a function of
-``augment_rng(seed, epoch, sample_id)``, like the training perturbations.
+``augment_rng(seed, epoch, sample_id)``, like the training perturbations; the mirror has its own
+stream (``mirror_drawn``), so turning it on leaves the photometric draws as they were.
 """
 
 from __future__ import annotations
@@ -13,13 +16,17 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import cv2
+import jax.numpy as jnp
 import numpy as np
 
+from mamv2xcalib_jax.geometry import mirrored_intrinsics
 from mamv2xcalib_jax.pipeline.config import DataConfig
 from mamv2xcalib_jax.pipeline.samples import IMAGENET_MEAN, IMAGENET_STD
 
-_AUGMENT_STREAM = 4  # beside the loader's permutation (2) and grouping (3) streams
+_AUGMENT_STREAM, _MIRROR_STREAM = 4, 5  # beside the loader's permutation (2) and grouping (3) streams
 JPEG_QUALITY_MAX = 95
+# S R S for S = diag(-1, 1, 1) and R = Rz(rz) Ry(ry) Rx(rx) is Rz(-rz) Ry(-ry) Rx(rx)
+MIRRORED_ANGLE_SIGNS = np.array([1.0, -1.0, -1.0], np.float32)
 
 
 def augmentation_enabled(config: DataConfig) -> bool:
@@ -76,6 +83,40 @@ def augment_images(images: Sequence[np.ndarray], config: DataConfig, rng: np.ran
             rgb = _jpeg(rgb, int(jpeg))
         out.append(((rgb - IMAGENET_MEAN) / IMAGENET_STD).astype(np.float32))
     return out
+
+
+def mirror_drawn(config: DataConfig, seed: int, epoch: int, sample_id: int) -> bool:
+    """Whether training sample ``sample_id`` of ``epoch`` is mirrored (probability ``config.augment_mirror``)."""
+    if config.augment_mirror <= 0:
+        return False
+    return bool(np.random.default_rng([seed, _MIRROR_STREAM, epoch, sample_id]).uniform() < config.augment_mirror)
+
+
+def mirror_samples(image: np.ndarray, points: np.ndarray, intrinsics: np.ndarray, angles_deg: np.ndarray,
+                   rows: np.ndarray, width: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The batch with the samples of ``rows`` mirrored left-right, every frame of a sample alike.
+
+    The mirror image of a scene is the scene with the camera-frame x negated (S = diag(-1, 1, 1)),
+    seen through ``geometry.mirrored_intrinsics`` (cx -> width - cx); a perturbation R of the points
+    becomes S R S, whose Euler angles are (rx, -ry, -rz). The depth map the step rasterises from the
+    mirrored points is then the mirror image of the original one, pixel for pixel.
+
+    Args:
+      image: [B, (T,) H, W, 3]; points: [B, (T,) P, 3] true camera frame; intrinsics: [B, (T,) 3, 3] at
+        the network resolution; angles_deg: [B, 3] (rx, ry, rz) of R = Rz Ry Rx.
+      rows: [B] bool, the samples to mirror.
+      width: W, the width the depth map is rasterised at.
+    Returns: new (image, points, intrinsics, angles_deg); the inputs are not modified.
+    """
+    rows = np.asarray(rows, bool)
+    image, points, angles_deg = image.copy(), points.copy(), angles_deg.copy()
+    image[rows] = image[rows][..., ::-1, :]
+    points[rows, ..., 0] *= -1.0
+    angles_deg[rows] *= MIRRORED_ANGLE_SIGNS
+    mirrored = np.asarray(mirrored_intrinsics(jnp.asarray(intrinsics[rows]), width), intrinsics.dtype)
+    intrinsics = intrinsics.copy()
+    intrinsics[rows] = mirrored
+    return image, points, intrinsics, angles_deg
 
 
 def _jpeg(rgb: np.ndarray, quality: int) -> np.ndarray:

@@ -55,6 +55,10 @@ class DataConfig:
         augment_brightness: gain 1 + u, |u| <= this; augment_contrast: contrast about the mean
         times 1 + u, |u| <= this; augment_gamma: exponent exp(u), |u| <= this;
         augment_jpeg_quality: > 0: JPEG re-compression at a quality in [this, 95].
+      augment_mirror: probability that a training sample is mirrored left-right (pipeline.augment
+        .mirror_sample: the image flipped, the points' x negated, cx -> width - cx, the perturbation
+        angles (rx, ry, rz) -> (rx, -ry, -rz)); exact, so the sample stays a true one of a mirrored
+        world. 0: off. Not with preparation="release" (its depth map is rasterised on a padded canvas).
     """
 
     height: int = 256
@@ -83,6 +87,7 @@ class DataConfig:
     augment_contrast: float = 0.0
     augment_gamma: float = 0.0
     augment_jpeg_quality: int = 0
+    augment_mirror: float = 0.0
 
     def __post_init__(self):
         positive = {
@@ -109,6 +114,11 @@ class DataConfig:
             raise ValueError(f"DataConfig.view_margin_deg must be in [0, 90), got {self.view_margin_deg}")
         if self.range_min is not None and self.range_max is not None and self.range_min >= self.range_max:
             raise ValueError(f"DataConfig.range_min ({self.range_min}) must be < range_max ({self.range_max})")
+        if not 0.0 <= self.augment_mirror <= 1.0:
+            raise ValueError(f"DataConfig.augment_mirror must be in [0, 1], got {self.augment_mirror}")
+        if self.augment_mirror > 0 and self.preparation == "release":
+            raise ValueError("DataConfig.augment_mirror needs preparation='ours' (the release's depth map is "
+                             "rasterised on a padded canvas that a mirror image does not map onto)")
         if not 0.0 <= self.augment_probability <= 1.0:
             raise ValueError(f"DataConfig.augment_probability must be in [0, 1], got {self.augment_probability}")
         for name in ("augment_blur", "augment_noise", "augment_brightness", "augment_contrast", "augment_gamma"):

@@ -15,7 +15,8 @@ Batch (T = 1; for T > 1 the per-frame arrays gain a T axis after B):
 sample_mask is 0 for the padding of the last val/test batch (sample_id -1) and for samples with a
 skipped frame (sample_id kept; the skip is in PipelineStats). The depth map is made on device with
 geometry.projection.perturbed_depth. Training images get the photometric augmentation of the
-config's augment_* fields (pipeline.augment; off by default), drawn from (seed, epoch, sample).
+config's augment_* fields (pipeline.augment; off by default), drawn from (seed, epoch, sample); with
+augment_mirror, a drawn share of training samples is the exact mirror image of the sample.
 """
 
 from __future__ import annotations
@@ -35,7 +36,7 @@ import jax
 import numpy as np
 from tqdm import tqdm
 
-from mamv2xcalib_jax.pipeline.augment import augment_images, augment_rng, augmentation_enabled
+from mamv2xcalib_jax.pipeline.augment import augment_images, augment_rng, augmentation_enabled, mirror_drawn, mirror_samples
 from mamv2xcalib_jax.pipeline.config import DataConfig
 from mamv2xcalib_jax.pipeline.perturbations import eval_angles, largest_rotation_deg, rotation_and_target, training_angles
 from mamv2xcalib_jax.pipeline.samples import BAD_FILE, FrameSkipped, PipelineStats, PreparedFrame, on_host, prepare_frame
@@ -330,6 +331,7 @@ class BatchLoader:
         angles = np.zeros((B, 3), np.float32)
         sample_mask = np.zeros(B, np.float32)
         sample_id = np.full(B, -1, np.int32)
+        mirrored = np.zeros(B, bool)
         masked = 0
         for b, slot in enumerate(slots):
             sample_id[b] = slot.sample_id
@@ -344,6 +346,7 @@ class BatchLoader:
             images = [frame.image for frame in frames]
             if slot.epoch is not None and augmentation_enabled(c):
                 images = augment_images(images, c, augment_rng(self.seed, slot.epoch, slot.sample_id))
+            mirrored[b] = slot.epoch is not None and mirror_drawn(c, self.seed, slot.epoch, slot.sample_id)
             for t, frame in enumerate(frames):
                 at = (b, t) if c.frames > 1 else (b,)
                 image[at] = images[t]
@@ -354,6 +357,8 @@ class BatchLoader:
         if masked:
             self.stats.record_masked(masked)
         with on_host():
+            if mirrored.any():
+                image, points, intrinsics, angles = mirror_samples(image, points, intrinsics, angles, mirrored, c.width)
             rotation, target = rotation_and_target(angles)
         return {
             "image": image,
