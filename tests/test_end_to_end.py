@@ -78,7 +78,8 @@ def test_train_then_eval_writes_the_table_json_and_one_csv_row_per_sample(tiny_b
     assert any(path.endswith(".json") for path in entry["written_files"])
     assert any(path.endswith(".jpg") for path in entry["written_files"])
     self_test = json.loads((calibration / "self_test.json").read_text())
-    assert self_test["method"] == "network" and self_test["network_passes"] == 1  # 2 only with --refine
+    # 2 passes only with --refine; the network mirror-averaged unless --no-mirror-average
+    assert self_test["method"] == "network (mirror-averaged)" and self_test["network_passes"] == 1
     for table in (self_test["overall"], self_test["cameras"][camera]):
         assert table["trials"] == 2 and 0.0 <= table["within_1deg"] <= 1.0
         assert {"mean_deg", "median_deg", "p95_deg", "repeatability"} <= set(table)

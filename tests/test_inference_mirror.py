@@ -88,3 +88,15 @@ def test_a_mirror_averaged_cascade_stage_keeps_what_the_mirror_agrees_with(tiny_
         np.testing.assert_allclose(result.corrections, np.broadcast_to(want, result.corrections.shape), atol=1e-5)
     with np.testing.assert_raises(ValueError):
         CascadeStage("fixed", FixedCorrection(q), {}, config, fusion="mean", mirror=True)
+
+
+def test_calibrate_mirror_averages_by_default_and_eval_only_when_asked():
+    from mamv2xcalib_jax import cli
+
+    def parse(*argv):
+        return cli.build_parser(list(argv)).parse_args(list(argv))
+
+    assert parse("calibrate").mirror_average is True
+    assert parse("calibrate", "--no-mirror-average").mirror_average is False
+    assert parse("eval").mirror_average is False
+    assert parse("eval", "--mirror-average").mirror_average is True

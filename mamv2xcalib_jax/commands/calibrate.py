@@ -33,8 +33,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--network-passes", type=int, default=None, metavar="N",
                         help="run the cascade N times, each from its previous estimate; with --refine each pass's "
                              "estimate is also a refinement start (default: 2 with --refine, 1 without)")
-    parser.add_argument("--mirror-average", action="store_true",
-                        help="run each network also on the left-right mirrored frame and average the two estimates")
+    parser.add_argument("--mirror-average", action=argparse.BooleanOptionalAction, default=True,
+                        help="run each network also on the left-right mirrored frame and average the two estimates "
+                             "(default; --no-mirror-average: the network on the frame alone)")
     parser.add_argument("--refine-set", nargs="*", default=[], metavar="FIELD=VALUE",
                         help="RefineConfig overrides, e.g. search_deg=3 steps=60")
     parser.add_argument("--split", default=None, help="only this split of the data (default: all frames)")
@@ -167,10 +168,11 @@ def run(args: argparse.Namespace) -> int:
     if self_tests:
         per_camera = {name: test.summary() for name, test in self_tests.items()}
         overall_test = overall_summary(list(self_tests.values()))
+        method_name = method.name + (" (mirror-averaged)" if stages and args.mirror_average else "")
         (out_dir / "self_test.json").write_text(json.dumps(
-            {"max_deg": args.self_test, "trials": args.trials, "seed": args.seed, "method": method.name,
+            {"max_deg": args.self_test, "trials": args.trials, "seed": args.seed, "method": method_name,
              "network_passes": method.network_passes if method.stages else None, "cameras": per_camera, "overall": overall_test}, indent=2))
-        print(format_summary(per_camera, overall_test, args.self_test, method.name))
+        print(format_summary(per_camera, overall_test, args.self_test, method_name))
         print(f"wrote {out_dir / 'self_test.json'}")
     print(f"wrote {summary_path}; verdict {overall}")
     return EXIT_CODES[overall]
