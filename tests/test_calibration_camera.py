@@ -144,3 +144,39 @@ def test_network_passes_compose_and_each_new_estimate_is_a_refinement_start(monk
 def test_network_passes_must_be_positive():
     with pytest.raises(ValueError, match="network_passes"):
         Method(refine=RefineConfig(), network_passes=0)
+
+
+def test_the_alignment_gate_keeps_the_network_answer_only_where_the_edges_align_better(monkeypatch):
+    """The real alignment score on a rendered street frame (true extrinsic: the frame's own), a
+    stand-in network with a fixed answer: an answer that removes the start's error is kept, one
+    that turns the camera farther away is refused for the start."""
+    from mamv2xcalib_jax.calibration.network_estimate import Calibration
+    from mamv2xcalib_jax.geometry import axis_angle_to_matrix
+    from tests.fixtures_refinement import street_frame
+
+    def rotation(vector):
+        return np.asarray(axis_angle_to_matrix(np.asarray(vector, np.float32)), np.float64)
+
+    answer = {}
+    monkeypatch.setattr(camera, "calibrate", lambda stages, batches, mesh, rotation, progress: Calibration(
+        answer["C"], answer["C"][None], np.zeros(1), np.zeros(1)))
+    data = CameraData("cam", ["record"], [], [street_frame(0)], [])
+    start = rotation(np.deg2rad([2.0, -1.5, 1.0]))
+    gated = Method(("stage",), alignment_gate=True)
+    assert gated.needs_frames and not Method(("stage",)).needs_frames and gated.name == "network+alignment gate"
+
+    answer["C"] = start.T  # the network finds the error
+    result = calibrate_camera(data, gated, None, start)
+    assert result.gate_kept == "network" and result.gate_scores["network"] > result.gate_scores["start"]
+    np.testing.assert_allclose(result.correction, start.T, atol=1e-12)
+
+    answer["C"] = rotation(np.deg2rad([0.0, 6.0, 0.0]))  # the network turns it 6 deg farther
+    result = calibrate_camera(data, gated, None, start)
+    assert result.gate_kept == "start" and result.gate_scores["network"] < result.gate_scores["start"]
+    np.testing.assert_allclose(result.correction, np.eye(3), atol=1e-12)
+    assert len(data.scenes) == 1  # the edges and maps were prepared once for both calibrations
+
+    with pytest.raises(ValueError, match="alignment gate"):
+        Method(("stage",), RefineConfig(), alignment_gate=True)
+    with pytest.raises(ValueError, match="trained models"):
+        Method(refine=None, alignment_gate=True)

@@ -66,7 +66,7 @@ def test_train_then_eval_writes_the_table_json_and_one_csv_row_per_sample(tiny_b
     # corrected calibration written back in the V2X-Seq layout it was read from.
     calibration = tmp_path / "calibration"
     code = cli.main(["calibrate", "--models", "stage1_20deg", "--split", "test", "--self-test", "5", "--trials", "2",
-                     "--restarts", "1", "--overlays", "1", "--out", str(calibration), *common])
+                     "--restarts", "1", "--overlays", "1", "--alignment-gate", "--out", str(calibration), *common])
     result = json.loads((calibration / "calibration.json").read_text())
     assert set(result["conventions"]) >= {"extrinsic", "correction", "quaternion", "roll_pitch_yaw"}
     (camera, entry), = result["cameras"].items()
@@ -75,11 +75,17 @@ def test_train_then_eval_writes_the_table_json_and_one_csv_row_per_sample(tiny_b
     network = entry["confidence"]["network"]
     assert len(network["drift_by_pass_deg"]) == 1
     assert abs(network["drift_by_pass_deg"][0] - network["correction"]["angle_deg"]) < 1e-2
+    gate = entry["confidence"]["alignment_gate"]
+    assert set(gate["score_by_answer"]) == {"network", "start"}
+    kept = max(gate["score_by_answer"], key=gate["score_by_answer"].get)
+    assert gate["kept"] == kept
+    kept_angle = network["correction"]["angle_deg"] if kept == "network" else 0.0
+    assert abs(entry["correction"]["angle_deg"] - kept_angle) < 1e-2
     assert any(path.endswith(".json") for path in entry["written_files"])
     assert any(path.endswith(".jpg") for path in entry["written_files"])
     self_test = json.loads((calibration / "self_test.json").read_text())
     # 2 passes only with --refine; the network mirror-averaged unless --no-mirror-average
-    assert self_test["method"] == "network (mirror-averaged)" and self_test["network_passes"] == 1
+    assert self_test["method"] == "network+alignment gate (mirror-averaged)" and self_test["network_passes"] == 1
     for table in (self_test["overall"], self_test["cameras"][camera]):
         assert table["trials"] == 2 and 0.0 <= table["within_1deg"] <= 1.0
         assert {"mean_deg", "median_deg", "p95_deg", "repeatability"} <= set(table)

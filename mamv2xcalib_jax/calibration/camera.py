@@ -10,6 +10,11 @@ unlike its training data the network's error grows with the error it is given, s
 often lands where the refinement's search reaches the truth, and sometimes farther away: the
 alignment score, not the pass, decides.
 
+Without the refinement, ``alignment_gate`` keeps the network's answer only where it aligns the
+image and LiDAR edges better than the start does (``refinement.alignment_score`` at each, a function
+of the extrinsic alone); otherwise the start is kept: evidence from the images that the network's
+answer is better, for the cost of two scores instead of a refinement.
+
 Convention: a camera's frames carry their nominal LiDAR -> camera extrinsics T_i (p_cam = R p + t).
 A start rotation S (the identity for a real calibration; a known perturbation in the self-test)
 makes the extrinsic the method starts from [S 0; 0 1] T_i. The method returns one correction C for
@@ -35,13 +40,14 @@ from mamv2xcalib_jax.inference import CascadeStage
 from mamv2xcalib_jax.pipeline.loader import BatchLoader
 from mamv2xcalib_jax.readers import DataError, FrameRecord
 from mamv2xcalib_jax.readers.calibration import corrected_extrinsic
-from mamv2xcalib_jax.refinement import (CameraFrame, CameraScene, RefineConfig, RefinementResult, frame_from_record,
-                                        prepare_refinement, refine_rotation)
+from mamv2xcalib_jax.refinement import (CameraFrame, CameraScene, RefineConfig, RefinementResult, alignment_score,
+                                        frame_from_record, prepare_refinement, refine_rotation)
 
 log = logging.getLogger(__name__)
 
 
 REFINE_STARTS = ("both", "network")
+GATE_CONFIG = RefineConfig()  # the alignment gate scores with the refinement's default edge points and maps
 
 
 @dataclasses.dataclass(frozen=True)
@@ -52,12 +58,15 @@ class Method:
     better score (``refinement.alignment_score``: a function of the answer alone, so the two
     compare fairly); "network" only from the cascade's estimate. ``network_passes``: the cascade
     runs this many times, each from the previous pass's estimate (the network's answer is the
-    last); with the refinement, each pass's estimate is a start of its own."""
+    last); with the refinement, each pass's estimate is a start of its own. ``alignment_gate``
+    (a cascade without the refinement): the network's answer is kept only if its alignment score
+    beats the start's (module docstring)."""
 
     stages: tuple[CascadeStage, ...] = ()
     refine: RefineConfig | None = None
     refine_start: str = "both"
     network_passes: int = 1
+    alignment_gate: bool = False
 
     def __post_init__(self) -> None:
         if not self.stages and self.refine is None:
@@ -66,10 +75,19 @@ class Method:
             raise ValueError(f"refine_start must be one of {REFINE_STARTS}, got {self.refine_start!r}")
         if self.network_passes < 1:
             raise ValueError(f"network_passes must be at least 1, got {self.network_passes}")
+        if self.alignment_gate and (not self.stages or self.refine is not None):
+            raise ValueError("the alignment gate checks a network's answer without the refinement (which keeps "
+                             "the best-scoring start itself): give --models and leave out --refine")
+
+    @property
+    def needs_frames(self) -> bool:
+        """Whether the camera's full-resolution frames are read (for the refinement or the gate)."""
+        return self.refine is not None or self.alignment_gate
 
     @property
     def name(self) -> str:
-        parts = (["network"] if self.stages else []) + (["refine"] if self.refine is not None else [])
+        parts = ((["network"] if self.stages else []) + (["alignment gate"] if self.alignment_gate else [])
+                 + (["refine"] if self.refine is not None else []))
         return "+".join(parts)
 
 
@@ -96,18 +114,27 @@ class CameraResult:
     cascade); refinement: the kept refinement's result (None without); seconds: wall time;
     refinement_scores: the final score of the refinement from each start it ran from ("network",
     "network pass 2", ..., "start"; a pass whose estimate repeats an earlier start is not refined
-    again)."""
+    again); gate_scores: with the alignment gate, the alignment score of the "network" answer and
+    of the "start" (the larger is kept)."""
 
     correction: np.ndarray
     passes: list[Calibration]
     refinement: RefinementResult | None
     seconds: float
     refinement_scores: dict[str, float] = dataclasses.field(default_factory=dict)
+    gate_scores: dict[str, float] = dataclasses.field(default_factory=dict)
 
     @property
     def network(self) -> Calibration | None:
         """The network's answer: the last pass (None without a cascade)."""
         return self.passes[-1] if self.passes else None
+
+    @property
+    def gate_kept(self) -> str | None:
+        """What the alignment gate kept: "network" (its answer scored higher) or "start" (None without the gate)."""
+        if not self.gate_scores:
+            return None
+        return "network" if self.gate_scores["network"] > self.gate_scores["start"] else "start"
 
     @property
     def refinement_start(self) -> str | None:
@@ -123,7 +150,7 @@ def load_camera(name: str, records: Sequence[FrameRecord], config: ExperimentCon
     (``strict``: raised). ``config`` and ``mesh`` are needed only with a cascade."""
     usable, frames, skipped = [], [], []
     for record in records:
-        if method.refine is None:
+        if not method.needs_frames:
             usable.append(record)
             continue
         try:
@@ -198,19 +225,31 @@ def calibrate_camera(data: CameraData, method: Method, mesh: Mesh | None, start:
     began = time.perf_counter()
     start = np.eye(3) if start is None else np.asarray(start, np.float64)
     passes = cascade_passes(data, method, mesh, start, progress) if method.stages else []
-    correction, refinement, scores = (passes[-1].correction if passes else np.eye(3)), None, {}
+    correction, refinement, scores, gate = (passes[-1].correction if passes else np.eye(3)), None, {}, {}
+
+    def at(initial: np.ndarray) -> list[CameraFrame]:
+        return [frame._replace(lidar_to_camera=corrected_extrinsic(initial @ start, frame.lidar_to_camera))
+                for frame in data.frames]
+
+    def scene_of(config: RefineConfig) -> CameraScene:
+        if config not in data.scenes:
+            data.scenes[config] = prepare_refinement(data.frames, config)
+        return data.scenes[config]
+
+    if method.alignment_gate:
+        scene = scene_of(GATE_CONFIG)
+        gate = {label: alignment_score(at(initial), GATE_CONFIG, scene)[0]
+                for label, initial in (("network", correction), ("start", np.eye(3)))}
+        if gate["start"] >= gate["network"]:
+            correction = np.eye(3)
     if method.refine is not None:
-        if method.refine not in data.scenes:
-            data.scenes[method.refine] = prepare_refinement(data.frames, method.refine)
-        scene = data.scenes[method.refine]
+        scene = scene_of(method.refine)
         best = None
         for label, initial in _refinement_starts(method, passes, np.rad2deg(scene.sigmas[0])).items():
-            frames = [frame._replace(lidar_to_camera=corrected_extrinsic(initial @ start, frame.lidar_to_camera))
-                      for frame in data.frames]
-            candidate = refine_rotation(frames, method.refine, scene)
+            candidate = refine_rotation(at(initial), method.refine, scene)
             scores[label] = candidate.score_after
             if best is None or candidate.score_after > best[1].score_after:
                 best = (initial, candidate)
         initial, refinement = best
         correction = refinement.correction @ initial
-    return CameraResult(correction, passes, refinement, time.perf_counter() - began, scores)
+    return CameraResult(correction, passes, refinement, time.perf_counter() - began, scores, gate)

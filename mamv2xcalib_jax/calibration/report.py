@@ -30,6 +30,8 @@ def camera_confidence(data: CameraData, result: CameraResult, checks: dict, stat
             # Each pass's estimate, relative to the start: passes that walk apart are a network
             # that does not agree with itself on these images.
             "drift_by_pass_deg": [float(rotation_angle_deg(estimate.correction)) for estimate in result.passes]}
+    if result.gate_scores:
+        confidence["alignment_gate"] = {"kept": result.gate_kept, "score_by_answer": dict(result.gate_scores)}
     if result.refinement is not None:
         refinement = result.refinement
         confidence["refinement"] = {"score_before": refinement.score_before, "score_after": refinement.score_after,

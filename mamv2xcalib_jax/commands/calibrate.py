@@ -36,6 +36,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--mirror-average", action=argparse.BooleanOptionalAction, default=True,
                         help="run each network also on the left-right mirrored frame and average the two estimates "
                              "(default; --no-mirror-average: the network on the frame alone)")
+    parser.add_argument("--alignment-gate", action="store_true",
+                        help="with --models and no --refine: keep the network's answer only if it aligns image and "
+                             "LiDAR edges better than the start extrinsic (the refinement's alignment score), "
+                             "else keep the start")
     parser.add_argument("--refine-set", nargs="*", default=[], metavar="FIELD=VALUE",
                         help="RefineConfig overrides, e.g. search_deg=3 steps=60")
     parser.add_argument("--split", default=None, help="only this split of the data (default: all frames)")
@@ -103,7 +107,7 @@ def run(args: argparse.Namespace) -> int:
     refine = override(RefineConfig(), args.refine_set) if args.refine or args.refine_set else None
     try:
         passes = args.network_passes if args.network_passes is not None else (2 if refine is not None else 1)
-        method = Method(stages, refine, args.refine_start, passes)
+        method = Method(stages, refine, args.refine_start, passes, args.alignment_gate)
     except ValueError as error:
         raise SystemExit(str(error)) from None
     out_dir = args.out or args.run_dir / "calibration"
@@ -159,6 +163,9 @@ def run(args: argparse.Namespace) -> int:
             written[name] = write_camera(out_dir, name, data, result, reports[name], args.overlays)
             print(f"{name}: {state}: drift {float(rotation_angle_deg(result.correction)):.3f} deg "
                   f"from {len(data.records)} frame(s), {len(data.skipped)} skipped"
+                  + ({"network": "; the alignment gate kept the network's answer",
+                      "start": "; the alignment gate kept the start (the network's answer aligned worse)"}
+                     .get(result.gate_kept, ""))
                   + (f" ({'; '.join(reasons)})" if reasons else ""))
     overall = worst_verdict([report["verdict"] for report in reports.values()])
     summary_path = write_result_file(out_dir / "calibration.json", written)
