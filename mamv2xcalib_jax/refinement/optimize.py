@@ -244,15 +244,17 @@ def _targets(frames: Sequence[CameraFrame], config: RefineConfig, scene: CameraS
                          config.orientation_bins, config.use_intensity, config.seed, scene)
 
 
-def _score_at_identity(targets: CameraTargets) -> tuple[float, np.ndarray]:
-    score, per_frame = _camera_score(jnp.eye(3, dtype=jnp.float32), targets.edges, targets.maps[-1],
-                                     targets.map_scales[-1])
+def _score_at_identity(targets: CameraTargets, scale: int = -1) -> tuple[float, np.ndarray]:
+    score, per_frame = _camera_score(jnp.eye(3, dtype=jnp.float32), targets.edges, targets.maps[scale],
+                                     targets.map_scales[scale])
     return float(score), np.asarray(per_frame, np.float64)
 
 
 def alignment_score(frames: Sequence[CameraFrame], config: RefineConfig = RefineConfig(),
-                    scene: CameraScene | None = None) -> tuple[float, np.ndarray]:
-    """The finest-scale alignment score of a camera's frames at their own extrinsics.
+                    scene: CameraScene | None = None, scale: int = -1) -> tuple[float, np.ndarray]:
+    """The alignment score of a camera's frames at their own extrinsics, at one of the scales
+    (``scale``: an index into the attraction maps, coarse to fine; -1: the finest, which ranks
+    answers near the truth; 0: the coarsest, whose decay length is the search's grid step).
 
     The edge points are selected (and subsampled, seeded) around the given extrinsics by the rule
     ``refine_rotation`` uses, so the score is a function of the extrinsics alone: the answers of
@@ -265,7 +267,8 @@ def alignment_score(frames: Sequence[CameraFrame], config: RefineConfig = Refine
     Returns: (mean over frames, float; per-frame scores, [F] float64).
     """
     _check_config(config)
-    return _score_at_identity(_targets(frames, config, prepare_refinement(frames, config) if scene is None else scene))
+    targets = _targets(frames, config, prepare_refinement(frames, config) if scene is None else scene)
+    return _score_at_identity(targets, scale)
 
 
 def refine_rotation(frames: Sequence[CameraFrame], config: RefineConfig = RefineConfig(),
