@@ -157,14 +157,15 @@ NAMED_RUNS: dict[str, tuple[str, int, tuple[str, ...]]] = {
                                    "train.init_from=runs/cpu/stage1_10deg")),
     "cpu_stage2_20deg": ("cpu", 2, ()),
     # The cpu preset before Round 11: the FC head (the release's) without the flow loss.
-    "cpu_regress_stage1_20deg": ("cpu", 1, ("model.rotation_head=regress", "train.flow_weight=0.0")),
+    "cpu_regress_stage1_20deg": ("cpu", 1, ("model.rotation_head=regress", "train.flow_weight=0.0",
+                                            "data.augment_mirror=0.0")),
     # With photometric augmentation (RESULTS.md, Round 5: A on the randomised benchmark):
     # mamv2xcalib train --config experiments/cpu_real_stage1_20deg.json --benchmark randomised \
     #   --benchmark-set scenes=320 --run-dir runs/real
     "cpu_real_stage1_20deg": ("cpu", 1, (
         "data.augment_brightness=0.3",
         "data.augment_contrast=0.3", "data.augment_gamma=0.3", "data.augment_blur=1.0", "data.augment_noise=0.03",
-        "data.augment_jpeg_quality=40")),
+        "data.augment_jpeg_quality=40", "data.augment_mirror=0.0")),
     "paper_stage1_20deg": ("paper", 1, ()),
     "paper_stage2_20deg": ("paper", 2, ()),
 }

@@ -1,7 +1,7 @@
 """DataConfig: how frames become network samples (input size, point capacity, filters, batching).
 
 Presets: ``paper`` (256x512, the paper's batch of 40), ``cpu`` (64x128, small batches, cached
-frames) and ``release`` (``paper`` with the release's own input preparation, to run its
+frames, half of the training samples mirrored) and ``release`` (``paper`` with the release's own input preparation, to run its
 checkpoints). The cpu input size matches ``models.config.model_preset("cpu")``; the trainer keeps
 the two consistent.
 """
@@ -136,8 +136,11 @@ def paper() -> DataConfig:
 
 
 def cpu() -> DataConfig:
-    """A small setting for a 2-core CPU: 64x128 input (model_preset("cpu")), 4096 points, batch 4."""
-    return DataConfig(height=64, width=128, max_points=4096, batch_size=4, workers=2, cache_frames=True)
+    """A small setting for a 2-core CPU: 64x128 input (model_preset("cpu")), 4096 points, batch 4, half of
+    the training samples mirrored (two runs of it beat four runs without on every synthetic split and
+    tied them on the real frames: RESULTS.md, Round 13)."""
+    return DataConfig(height=64, width=128, max_points=4096, batch_size=4, workers=2, cache_frames=True,
+                      augment_mirror=0.5)
 
 
 def release() -> DataConfig:
