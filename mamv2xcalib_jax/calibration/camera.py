@@ -48,7 +48,6 @@ log = logging.getLogger(__name__)
 
 REFINE_STARTS = ("both", "network")
 GATE_CONFIG = RefineConfig()  # the alignment gate scores with the refinement's default edge points and maps
-GATE_SCALE = -1
 
 
 @dataclasses.dataclass(frozen=True)
@@ -239,7 +238,7 @@ def calibrate_camera(data: CameraData, method: Method, mesh: Mesh | None, start:
 
     if method.alignment_gate:
         scene = scene_of(GATE_CONFIG)
-        gate = {label: alignment_score(at(initial), GATE_CONFIG, scene, GATE_SCALE)[0]
+        gate = {label: alignment_score(at(initial), GATE_CONFIG, scene)[0]
                 for label, initial in (("network", correction), ("start", np.eye(3)))}
         if gate["start"] >= gate["network"]:
             correction = np.eye(3)

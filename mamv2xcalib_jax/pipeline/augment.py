@@ -2,13 +2,14 @@
 the left-right mirror.
 
 The photometric operations change only pixel values, so points, intrinsics and extrinsic stay exact.
-The mirror changes all of them together (``mirror_samples``), so a mirrored sample is an exact sample
-of the mirrored world. The photometric operations run in camera order (optics blur, sensor noise, tone, compression) on the image at
-the network resolution; each is applied with probability ``DataConfig.augment_probability`` at a
-magnitude drawn within its bound. The T frames of a sample (one camera) share the drawn choices
-and magnitudes; noise and compression are drawn per frame. Everything is a function of
-``augment_rng(seed, epoch, sample_id)``, like the training perturbations; the mirror has its own
-stream (``mirror_drawn``), so turning it on leaves the photometric draws as they were.
+The mirror changes all of them together (``mirror_samples``), so a mirrored sample is an exact
+sample of the mirrored world. The photometric operations run in camera order (optics blur, sensor
+noise, tone, compression) on the image at the network resolution; each is applied with probability
+``DataConfig.augment_probability`` at a magnitude drawn within its bound. The T frames of a sample
+(one camera) share the drawn choices and magnitudes; noise and compression are drawn per frame.
+Everything is a function of ``augment_rng(seed, epoch, sample_id)``, like the training
+perturbations; the mirror has its own stream (``mirror_drawn``), so turning it on leaves the
+photometric draws as they were.
 """
 
 from __future__ import annotations

@@ -1,9 +1,9 @@
 """DataConfig: how frames become network samples (input size, point capacity, filters, batching).
 
 Presets: ``paper`` (256x512, the paper's batch of 40), ``cpu`` (64x128, small batches, cached
-frames, half of the training samples mirrored) and ``release`` (``paper`` with the release's own input preparation, to run its
-checkpoints). The cpu input size matches ``models.config.model_preset("cpu")``; the trainer keeps
-the two consistent.
+frames, half of the training samples mirrored) and ``release`` (``paper`` with the release's own
+input preparation, to run its checkpoints). The cpu input size matches
+``models.config.model_preset("cpu")``; the trainer keeps the two consistent.
 """
 
 from __future__ import annotations
@@ -55,8 +55,8 @@ class DataConfig:
         augment_brightness: gain 1 + u, |u| <= this; augment_contrast: contrast about the mean
         times 1 + u, |u| <= this; augment_gamma: exponent exp(u), |u| <= this;
         augment_jpeg_quality: > 0: JPEG re-compression at a quality in [this, 95].
-      augment_mirror: probability that a training sample is mirrored left-right (pipeline.augment
-        .mirror_sample: the image flipped, the points' x negated, cx -> width - cx, the perturbation
+      augment_mirror: probability that a training sample is mirrored left-right (pipeline.augment.mirror_samples:
+        the image flipped, the points' x negated, cx -> width - cx, the perturbation
         angles (rx, ry, rz) -> (rx, -ry, -rz)); exact, so the sample stays a true one of a mirrored
         world. 0: off. Not with preparation="release" (its depth map is rasterised on a padded canvas).
     """

@@ -36,7 +36,8 @@ import jax
 import numpy as np
 from tqdm import tqdm
 
-from mamv2xcalib_jax.pipeline.augment import augment_images, augment_rng, augmentation_enabled, mirror_drawn, mirror_samples
+from mamv2xcalib_jax.pipeline.augment import (augment_images, augment_rng, augmentation_enabled, mirror_drawn,
+                                              mirror_samples)
 from mamv2xcalib_jax.pipeline.config import DataConfig
 from mamv2xcalib_jax.pipeline.perturbations import eval_angles, largest_rotation_deg, rotation_and_target, training_angles
 from mamv2xcalib_jax.pipeline.samples import BAD_FILE, FrameSkipped, PipelineStats, PreparedFrame, on_host, prepare_frame
