@@ -18,6 +18,7 @@ from mamv2xcalib_jax.geometry.rotations import (
     quaternion_to_matrix,
     safe_norm,
 )
+from mamv2xcalib_jax.geometry.transforms import rotate_points
 
 
 def masked_mean(values: jax.Array, weights: jax.Array | None = None, axis: int = -1) -> jax.Array:
@@ -57,7 +58,7 @@ def point_cloud_loss(
     """
     residual = quaternion_multiply(quaternion_conjugate(target), prediction)
     R = quaternion_to_matrix(residual)
-    moved = points @ jnp.swapaxes(R, -1, -2)
+    moved = rotate_points(R, points)
     return masked_mean(safe_norm(moved - points), mask)
 
 

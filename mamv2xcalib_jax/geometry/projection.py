@@ -23,7 +23,7 @@ def project_points(points_cam: jax.Array, K: jax.Array) -> tuple[jax.Array, jax.
     """
     z = points_cam[..., 2]
     safe_z = jnp.where(z > 0, z, 1.0)
-    homogeneous = points_cam @ jnp.swapaxes(K, -1, -2)
+    homogeneous = rotate_points(K, points_cam)
     pixels = homogeneous[..., :2] / safe_z[..., None]
     return pixels, z
 

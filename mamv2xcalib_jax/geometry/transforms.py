@@ -32,9 +32,10 @@ def invert_transform(T: jax.Array) -> jax.Array:
 
 def transform_points(T: jax.Array, points: jax.Array) -> jax.Array:
     """Apply a transform to points. T: [..., 4, 4]; points: [..., N, 3] -> [..., N, 3]."""
-    return points @ jnp.swapaxes(T[..., :3, :3], -1, -2) + T[..., None, :3, 3]
+    return rotate_points(T[..., :3, :3], points) + T[..., None, :3, 3]
 
 
 def rotate_points(R: jax.Array, points: jax.Array) -> jax.Array:
-    """Rotate points about the origin. R: [..., 3, 3]; points: [..., N, 3] -> [..., N, 3]."""
+    """Apply a 3x3 matrix to points (a rotation about the origin, or intrinsics): ``points @ R^T``.
+    R: [..., 3, 3]; points: [..., N, 3] -> [..., N, 3]."""
     return points @ jnp.swapaxes(R, -1, -2)
