@@ -88,7 +88,8 @@ class Method:
     def name(self) -> str:
         parts = ((["network"] if self.stages else []) + (["alignment gate"] if self.alignment_gate else [])
                  + (["refine"] if self.refine is not None else []))
-        return "+".join(parts)
+        mirrored = any(isinstance(stage, CascadeStage) and stage.mirror for stage in self.stages)
+        return "+".join(parts) + (" (mirror-averaged)" if mirrored else "")
 
 
 @dataclasses.dataclass

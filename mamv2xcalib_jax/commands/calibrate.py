@@ -175,11 +175,10 @@ def run(args: argparse.Namespace) -> int:
     if self_tests:
         per_camera = {name: test.summary() for name, test in self_tests.items()}
         overall_test = overall_summary(list(self_tests.values()))
-        method_name = method.name + (" (mirror-averaged)" if stages and args.mirror_average else "")
         (out_dir / "self_test.json").write_text(json.dumps(
-            {"max_deg": args.self_test, "trials": args.trials, "seed": args.seed, "method": method_name,
+            {"max_deg": args.self_test, "trials": args.trials, "seed": args.seed, "method": method.name,
              "network_passes": method.network_passes if method.stages else None, "cameras": per_camera, "overall": overall_test}, indent=2))
-        print(format_summary(per_camera, overall_test, args.self_test, method_name))
+        print(format_summary(per_camera, overall_test, args.self_test, method.name))
         print(f"wrote {out_dir / 'self_test.json'}")
     print(f"wrote {summary_path}; verdict {overall}")
     return EXIT_CODES[overall]
