@@ -13,6 +13,8 @@ sees the same cameras. Degradations (all optional, deterministic, seeded by --se
   --laser-offset M  the upper half of the beams fired from M metres higher (a second block of lasers,
                 as a Velodyne HDL-64E's): their points raised by M, right on vertical surfaces
   --ring-order  store the points ring after ring, each swept from behind the sensor (KITTI's order)
+  --rings       write each point's beam (``beam_index``, told apart before any offset) as the PCD's
+                ``ring`` field, as LiDAR drivers do
   --tilt D      store the cloud in a frame pitched D deg against the LiDAR's spin axis (as in a vehicle
                 frame), the extrinsic turned to match, so the calibration is the same (applied last)
   --dark G      the image as seen at dusk: linear brightness times G, then sensor noise (sigma 0.03)
@@ -131,6 +133,7 @@ def main(argv=None) -> int:
     parser.add_argument("--keep", type=float)
     parser.add_argument("--laser-offset", type=float)
     parser.add_argument("--ring-order", action="store_true")
+    parser.add_argument("--rings", action="store_true")
     parser.add_argument("--tilt", type=float)
     parser.add_argument("--dark", type=float)
     parser.add_argument("--blur", type=float)
@@ -148,6 +151,9 @@ def main(argv=None) -> int:
         points = read_point_cloud(record.pointcloud_path, record.frame_id)
         points = points[np.all(np.isfinite(points), axis=1) & np.any(points[:, :3] != 0, axis=1)]
         before = len(points)
+        if args.rings:
+            # A fifth column carries each point's beam through every selection and move below.
+            points = np.concatenate([points, beam_index(points)[:, None].astype(points.dtype)], axis=1)
         if args.beams is not None or args.beam_spacing is not None:
             points = keep_beams(points, args.beams, args.beam_spacing)
         if args.every is not None:
@@ -165,7 +171,8 @@ def main(argv=None) -> int:
         image = degrade_image(read_image(record.image_path, record.frame_id), args.dark, args.blur, args.jpeg, rng)
         folder = args.out / record.camera_name.replace("/", "__")
         stem = f"frame{number:04d}"
-        write_pcd(folder / f"{stem}.pcd", points, compression="binary")
+        points, rings = (points[:, :4], points[:, 4]) if args.rings else (points, None)
+        write_pcd(folder / f"{stem}.pcd", points, compression="binary", rings=rings)
         cv2.imwrite(str(folder / f"{stem}.png"), image[..., ::-1])
         calibration = {"K": np.asarray(record.intrinsics).tolist(),
                        "lidar_to_camera": lidar_to_camera.tolist(),

@@ -8,7 +8,7 @@ import pytest
 from experiments.degrade_frames import (beam_index, degrade_image, keep_beams, main, raise_upper_block, ring_after_ring,
                                         thin_azimuth, tilt_frame)
 from mamv2xcalib_jax.readers import load_frames
-from mamv2xcalib_jax.readers.pointcloud import read_point_cloud, write_pcd
+from mamv2xcalib_jax.readers.pointcloud import read_point_cloud, read_point_cloud_with_rings, write_pcd
 
 
 def _spinning_lidar(beams=32, per_beam=500, seed=0):
@@ -114,3 +114,27 @@ def test_the_degraded_copy_reads_back_as_the_same_cameras(tmp_path):
     np.testing.assert_allclose(record.lidar_to_camera, original.lidar_to_camera)
     assert len(read_point_cloud(record.pointcloud_path)) == 4 * 100
     assert json.loads((out / "degradation.json").read_text())["beams"] == 4
+
+
+def test_the_copy_keeps_each_beam_as_its_ring_through_the_laser_offset(tmp_path):
+    import cv2
+
+    source = tmp_path / "source" / "cam_a"
+    points, beam = _spinning_lidar(beams=16, per_beam=100)
+    write_pcd(source / "0001.pcd", points)
+    cv2.imwrite(str(source / "0001.png"), np.zeros((48, 64, 3), np.uint8))
+    (source / "calib.json").write_text(json.dumps({"K": [[50.0, 0, 32], [0, 50.0, 24], [0, 0, 1]],
+                                                   "lidar_to_camera": np.eye(4).tolist()}))
+    out = tmp_path / "out"
+    assert main(["--data", str(tmp_path / "source"), "--out", str(out), "--beams", "8", "--laser-offset", "0.2",
+                 "--rings"]) == 0
+    (record,) = load_frames(out)
+    copied, rings, _ = read_point_cloud_with_rings(record.pointcloud_path)
+    # 8 of the 16 beams kept (0, 2, 4, 6, 9, 11, 13, 15), the upper four raised; each point's ring is its
+    # beam in the source, found before the offset moved it.
+    kept = np.isin(beam, np.unique(np.round(np.linspace(0, 15, 8)).astype(int)))
+    copied, rings = copied[np.argsort(copied[:, 0])], rings[np.argsort(copied[:, 0])]
+    source, source_beam = points[kept][np.argsort(points[kept, 0])], beam[kept][np.argsort(points[kept, 0])]
+    np.testing.assert_allclose(copied[:, [0, 1]], source[:, [0, 1]], rtol=1e-6)
+    np.testing.assert_array_equal(rings, source_beam)
+    np.testing.assert_allclose(copied[:, 2] - source[:, 2], np.where(source_beam >= 9, 0.2, 0.0), atol=1e-5)

@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from mamv2xcalib_jax.readers import DataError, read_point_cloud, read_point_cloud_with_count, write_pcd
+from mamv2xcalib_jax.readers import (DataError, read_point_cloud, read_point_cloud_with_count, read_point_cloud_with_rings,
+                                     write_pcd)
 from tests.fixtures_data import OPENCALIB, compressible_points, requires_real_data, truncate, write_bin
 
 
@@ -49,6 +50,32 @@ def test_nan_and_inf_rows_dropped_and_counted(tmp_path, suffix):
     back, dropped = read_point_cloud_with_count(path)
     assert dropped == len(bad)
     np.testing.assert_array_equal(back, np.delete(points, bad, axis=0))
+
+
+@pytest.mark.parametrize("compression", ["ascii", "binary_compressed"])
+def test_a_ring_field_round_trips_and_follows_the_dropped_rows(tmp_path, compression):
+    points = compressible_points(200)
+    points[7, 1] = np.nan
+    rings = np.arange(200) % 64
+    write_pcd(tmp_path / "c.pcd", points, compression, rings=rings)
+    back, back_rings, dropped = read_point_cloud_with_rings(tmp_path / "c.pcd")
+    assert dropped == 1 and back_rings.dtype == np.int32
+    np.testing.assert_array_equal(back_rings, np.delete(rings, 7))
+    np.testing.assert_array_equal(back, np.delete(points, 7, axis=0))
+    write_pcd(tmp_path / "plain.pcd", points)
+    assert read_point_cloud_with_rings(tmp_path / "plain.pcd")[1] is None
+    with pytest.raises(ValueError, match="rings must be"):
+        write_pcd(tmp_path / "bad.pcd", points, rings=rings - 1)
+
+
+def test_a_ring_field_that_is_no_laser_number_is_refused(tmp_path):
+    path = tmp_path / "c.pcd"
+    path.write_text(
+        "VERSION 0.7\nFIELDS x y z laser_id\nSIZE 4 4 4 4\nTYPE F F F F\nCOUNT 1 1 1 1\nWIDTH 2\nHEIGHT 1\n"
+        "VIEWPOINT 0 0 0 1 0 0 0\nPOINTS 2\nDATA ascii\n1 2 3 0\n4 5 6 1.5\n"
+    )
+    with pytest.raises(DataError, match=r"'laser_id' must hold a whole number.*c\.pcd"):
+        read_point_cloud(path)
 
 
 def test_kitti_bin(tmp_path):
@@ -130,3 +157,18 @@ def test_real_opencalib_clouds(relative, count):
     radius = np.linalg.norm(points[:, :2], axis=1)
     assert 100.0 < radius.max() < 185.0 and radius.min() < 5.0
     assert points[:, 3].min() >= 0.0 and 200.0 <= points[:, 3].max() <= 255.0
+
+
+@requires_real_data
+@pytest.mark.parametrize("relative", ["auto_calib_v2.0/data/ours/1/calib.pcd", "auto_calib_v2.0/data/ours/2/calib.pcd"])
+def test_real_ring_fields_name_the_beams_the_elevations_show(relative):
+    from mamv2xcalib_jax.refinement.lidar_features import rows_from_ring_field, scan_rows
+
+    points, rings, _ = read_point_cloud_with_rings(OPENCALIB / relative)
+    assert rings is not None and len(rings) == len(points)
+    away = np.linalg.norm(points[:, :3], axis=1) > 0.5
+    xyz = points[away, :3].astype(np.float64)
+    elevation = np.arcsin(xyz[:, 2] / np.linalg.norm(xyz, axis=1))
+    # The driver's 64 lasers are the 64 elevation clusters the refinement finds on its own.
+    np.testing.assert_array_equal(rows_from_ring_field(rings[away], xyz), scan_rows(elevation))
+    assert len(np.unique(rings)) == 64

@@ -13,8 +13,8 @@ from mamv2xcalib_jax.refinement.image_features import (
     image_edges,
     orientation_channels,
 )
-from mamv2xcalib_jax.refinement.lidar_features import (levelling_rotation, lidar_edges, rows_from_scan_order, scan_frame,
-                                                       scan_neighbours, spin_axis)
+from mamv2xcalib_jax.refinement.lidar_features import (levelling_rotation, lidar_edges, rows_from_ring_field,
+                                                       rows_from_scan_order, scan_frame, scan_neighbours, spin_axis)
 from mamv2xcalib_jax.refinement.targets import (CameraFrame, build_targets, check_frame, default_sigmas,
                                                 prepare_scene)
 
@@ -201,6 +201,34 @@ def test_beams_fired_from_points_off_the_origin_take_their_rows_from_the_scan_or
     assert len(lidar_edges(stored, use_intensity=False).points) < 2 * 16
 
 
+def test_beams_fired_from_points_off_the_origin_take_their_rows_from_a_ring_field(caplog):
+    points, _, el = spinning_scan(panel_before_a_curved_wall)
+    stored, _ = lasers_off_the_origin(points, el, order_by_ring=False)
+    shuffle = np.random.default_rng(1).permutation(len(stored))
+    # A driver's laser numbers, in firing order rather than by elevation, for points in no useful order.
+    laser = np.random.default_rng(2).permutation(16)[np.unique(el, return_inverse=True)[1]]
+    stored, laser = stored[shuffle], laser[shuffle]
+    level, rows = scan_frame(stored, laser)
+    np.testing.assert_array_equal(level, np.eye(3))
+    np.testing.assert_array_equal(rows, np.unique(el, return_inverse=True)[1][shuffle])
+    assert not caplog.records
+    assert len(lidar_edges(stored, use_intensity=False, rings=laser).points) == 2 * 16
+    # A constant field (a driver without ring numbers) is no help: the warning, and merged rows.
+    assert rows_from_ring_field(np.zeros(len(stored), int), stored) is None
+    assert scan_frame(stored, np.zeros(len(stored), int))[1] is None
+    assert "no ring field naming 8 or more lasers" in caplog.text
+    with pytest.raises(ValueError, match="rings must be"):
+        lidar_edges(stored, rings=laser[:-1])
+
+
+def test_a_ring_field_leaves_sharp_rows_as_found_from_the_elevations():
+    points, _, el = spinning_scan(panel)
+    wrong = np.random.default_rng(0).integers(0, 40, len(points))
+    plain, ringed = lidar_edges(points), lidar_edges(points, rings=wrong)
+    for a, b in zip(plain[:-1], ringed[:-1]):
+        np.testing.assert_array_equal(a, b)
+
+
 def test_rows_from_scan_order_refuse_an_order_that_is_not_ring_after_ring():
     points, _, _ = spinning_scan(panel)
     assert rows_from_scan_order(points) is None  # one azimuth, every beam, then the next azimuth
@@ -321,6 +349,7 @@ def _frame(**changes):
     ("distortion", np.array([0.1, np.inf, 0, 0]), "distortion holds NaN"),
     ("image", np.full((60, 80), np.nan, np.float32), "image holds NaN"),
     ("image", np.zeros((4, 80, 3), np.uint8), "image must be"),
+    ("rings", np.zeros(3, int), "rings must be"),
 ])
 def test_bad_frames_raise_naming_the_field(field, value, message):
     with pytest.raises(ValueError, match=message):

@@ -12,6 +12,8 @@ from mamv2xcalib_jax.readers.records import data_error
 
 # Field names that different PCD writers use for the return strength.
 _INTENSITY_FIELDS = ("intensity", "i", "reflectance", "reflectivity")
+# Field names that drivers (Velodyne, Ouster, Hesai, RoboSense ROS drivers) use for a point's laser.
+_RING_FIELDS = ("ring", "laser_id")
 _PCD_DATA_LINE = re.compile(rb"(?:^|\n)DATA [a-z_]+\r?\n")
 _PCD_ENCODINGS = {
     "ascii": pypcd4.Encoding.ASCII,
@@ -20,7 +22,7 @@ _PCD_ENCODINGS = {
 }
 
 
-def _read_pcd(path: pathlib.Path, frame: str | None) -> np.ndarray:
+def _read_pcd(path: pathlib.Path, frame: str | None) -> tuple[np.ndarray, np.ndarray | None]:
     with open(path, "rb") as f:
         head = f.read(4096)
     # pypcd4 reads past an incomplete header and then fails with an unrelated message.
@@ -42,7 +44,14 @@ def _read_pcd(path: pathlib.Path, frame: str | None) -> np.ndarray:
         values = np.zeros((len(xyz), 1), np.float32)
     else:
         values = np.asarray(cloud.pc_data[intensity], np.float32).reshape(len(xyz), 1)
-    return np.concatenate([xyz.reshape(-1, 3), values], axis=-1)
+    ring = next((name for name in _RING_FIELDS if name in fields), None)
+    rings = None
+    if ring is not None:
+        rings = np.asarray(cloud.pc_data[ring], np.float64).reshape(len(xyz))
+        if not np.all(np.isfinite(rings)) or np.any(rings != np.round(rings)) or np.any(rings < 0):
+            raise data_error(f"PCD field {ring!r} must hold a whole number >= 0 per point (the point's laser)", path, frame)
+        rings = rings.astype(np.int32)
+    return np.concatenate([xyz.reshape(-1, 3), values], axis=-1), rings
 
 
 def _read_bin(path: pathlib.Path, frame: str | None) -> np.ndarray:
@@ -52,57 +61,70 @@ def _read_bin(path: pathlib.Path, frame: str | None) -> np.ndarray:
     return np.frombuffer(raw, np.float32).reshape(-1, 4).copy()
 
 
-def read_point_cloud_with_count(path: str | pathlib.Path, frame: str | None = None) -> tuple[np.ndarray, int]:
-    """Reads a point cloud and drops the rows with a NaN or inf value.
+def read_point_cloud_with_rings(path: str | pathlib.Path, frame: str | None = None
+                                ) -> tuple[np.ndarray, np.ndarray | None, int]:
+    """Reads a point cloud, its lasers where the file names them, and drops the rows with a NaN or inf value.
 
     Args:
-      path: a .pcd file (ascii, binary or binary_compressed; fields x y z and optionally intensity)
-        or a KITTI-style .bin file (float32 x, y, z, intensity per point).
+      path: a .pcd file (ascii, binary or binary_compressed; fields x y z, optionally intensity, and
+        optionally the laser of each point as ``ring`` or ``laser_id``) or a KITTI-style .bin file
+        (float32 x, y, z, intensity per point).
       frame: the frame id, only used in error messages.
 
     Returns:
-      (points, dropped): points float32 [N, 4] (x, y, z, intensity; intensity 0 if the file has
-      none), dropped the number of non-finite rows removed.
+      (points, rings, dropped): points float32 [N, 4] (x, y, z, intensity; intensity 0 if the file has
+      none); rings int32 [N], each point's laser as the file numbers it, or None where the file has no
+      such field (a .bin never has); dropped the number of non-finite rows removed.
 
     Raises:
       DataError: naming the file (and frame) if it is missing, unparsable, truncated, lacks x/y/z,
-        has an unknown suffix, or holds no finite point.
+        has a ring field that is not a whole number >= 0 per point, has an unknown suffix, or holds no
+        finite point.
     """
     path = pathlib.Path(path)
     if not path.is_file():
         raise data_error("point cloud file not found", path, frame)
     suffix = path.suffix.lower()
     if suffix == ".pcd":
-        points = _read_pcd(path, frame)
+        points, rings = _read_pcd(path, frame)
     elif suffix == ".bin":
-        points = _read_bin(path, frame)
+        points, rings = _read_bin(path, frame), None
     else:
         raise data_error(f"unknown point cloud format {suffix!r} (expected .pcd or .bin)", path, frame)
     finite = np.all(np.isfinite(points), axis=1)
     points = points[finite]
     if len(points) == 0:
         raise data_error("point cloud is empty (no finite point)", path, frame)
-    return points, int(np.count_nonzero(~finite))
+    return points, None if rings is None else rings[finite], int(np.count_nonzero(~finite))
+
+
+def read_point_cloud_with_count(path: str | pathlib.Path, frame: str | None = None) -> tuple[np.ndarray, int]:
+    """Reads a point cloud as (points float32 [N, 4] (x, y, z, intensity), the number of non-finite
+    rows dropped). See read_point_cloud_with_rings for formats and errors."""
+    points, _, dropped = read_point_cloud_with_rings(path, frame)
+    return points, dropped
 
 
 def read_point_cloud(path: str | pathlib.Path, frame: str | None = None) -> np.ndarray:
     """Reads a point cloud as float32 [N, 4] (x, y, z, intensity), non-finite rows dropped.
 
-    See read_point_cloud_with_count for formats and errors.
+    See read_point_cloud_with_rings for formats and errors.
     """
-    return read_point_cloud_with_count(path, frame)[0]
+    return read_point_cloud_with_rings(path, frame)[0]
 
 
-def write_pcd(path: str | pathlib.Path, points: np.ndarray, compression: str = "binary_compressed") -> None:
-    """Writes points as a PCD file with float32 fields x y z intensity.
+def write_pcd(path: str | pathlib.Path, points: np.ndarray, compression: str = "binary_compressed",
+              rings: np.ndarray | None = None) -> None:
+    """Writes points as a PCD file with float32 fields x y z intensity (and uint16 ring).
 
     Args:
       path: output file; its parent folders are created.
       points: [N, 3] (intensity written as 0) or [N, 4] (x, y, z, intensity).
       compression: "binary_compressed" (LZF, as in V2X-Seq), "binary" or "ascii".
+      rings: optional [N] whole numbers in 0..65535, each point's laser, written as field ``ring``.
 
     Raises:
-      ValueError: on a bad shape or compression name.
+      ValueError: on a bad shape, ring value or compression name.
     """
     points = np.asarray(points, np.float32)
     if points.ndim != 2 or points.shape[1] not in (3, 4):
@@ -112,8 +134,15 @@ def write_pcd(path: str | pathlib.Path, points: np.ndarray, compression: str = "
     if points.shape[1] == 3:
         points = np.concatenate([points, np.zeros((len(points), 1), np.float32)], axis=1)
     path = pathlib.Path(path)
+    if rings is None:
+        cloud = pypcd4.PointCloud.from_xyzi_points(points)
+    else:
+        rings = np.asarray(rings)
+        if rings.shape != (len(points),) or np.any(rings != np.round(rings)) or np.any((rings < 0) | (rings > 65535)):
+            raise ValueError(f"rings must be [{len(points)}] whole numbers in 0..65535, got shape {rings.shape}")
+        columns = [points[:, k] for k in range(4)] + [rings.astype(np.uint16)]
+        cloud = pypcd4.PointCloud.from_points(columns, ("x", "y", "z", "intensity", "ring"), (np.float32,) * 4 + (np.uint16,))
     path.parent.mkdir(parents=True, exist_ok=True)
-    cloud = pypcd4.PointCloud.from_xyzi_points(points)
     cloud.save(path, encoding=_PCD_ENCODINGS[compression])
 
 

@@ -278,17 +278,45 @@ def rows_from_scan_order(points: np.ndarray) -> np.ndarray | None:
     sweep = np.abs(azimuth[last] - azimuth[first])
     if np.sum((sweep >= np.deg2rad(300))[row]) < 0.9 * len(row):
         return None
-    by_elevation = np.argsort([np.median(e) for e in np.split(_elevation(xyz), first[1:])], kind="stable")
-    return np.argsort(by_elevation)[row]
+    return _rows_by_elevation(row, xyz)
 
 
-def scan_frame(points: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+def _rows_by_elevation(labels: np.ndarray, xyz: np.ndarray) -> np.ndarray:
+    """Scan rows given as any labels, renumbered 0, 1, ... by their median elevation (0 = lowest).
+    labels: [N] ints; xyz: [N, 3], none at the origin. Returns: [N] int64."""
+    values, inverse = np.unique(labels, return_inverse=True)
+    order = np.argsort(inverse, kind="stable")
+    groups = np.split(_elevation(xyz)[order], np.searchsorted(inverse[order], np.arange(1, len(values))))
+    by_elevation = np.argsort([np.median(group) for group in groups], kind="stable")
+    return np.argsort(by_elevation)[inverse.reshape(-1)]
+
+
+def rows_from_ring_field(rings: np.ndarray, points: np.ndarray) -> np.ndarray | None:
+    """Scan rows from the laser each point was fired by, as a LiDAR driver records it (a PCD's ``ring``
+    field, ``readers.read_point_cloud_with_rings``), numbered by their median elevation (0 = lowest):
+    a laser's points are one row wherever it fires from, whatever the order the points are stored in.
+
+    Args: rings: [N] ints, one per laser; points: [N, >=3], none at the origin.
+    Returns: [N] int rows, or None where the field names fewer than 8 lasers (a driver that writes a
+    constant, not a spinning scan).
+    """
+    rings = np.asarray(rings)
+    xyz = np.asarray(points, np.float64)[:, :3]
+    if rings.shape != (len(xyz),):
+        raise ValueError(f"rings must be [{len(xyz)}] (one per point), got shape {rings.shape}")
+    if len(np.unique(rings)) < 8:
+        return None
+    return _rows_by_elevation(rings, xyz)
+
+
+def scan_frame(points: np.ndarray, rings: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None]:
     """How to read a cloud's scan: the levelling rotation (``levelling_rotation``) and, where the levelled
     beams are still no sharp elevation clusters (lasers firing from points off the LiDAR's origin, as a
     Velodyne HDL-64E's: a beam's elevation seen from the origin varies with range), the rows from the
-    order the points are stored in (``rows_from_scan_order``). Warns where neither gives sharp rows.
+    lasers' ring field (``rows_from_ring_field``) if given, else from the order the points are stored in
+    (``rows_from_scan_order``). Warns where none of these gives sharp rows.
 
-    Args: points: [N, >=3], none at the origin.
+    Args: points: [N, >=3], none at the origin; rings: optional [N] ints, each point's laser.
     Returns: ([3, 3] rotation, [N] int rows or None: rows by elevation).
     """
     xyz = np.asarray(points, np.float64)[:, :3]
@@ -299,12 +327,15 @@ def scan_frame(points: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
     spread = _spread_within_rows(_elevation(levelled))
     if spread <= 0.5 * _BEAM_GAP:
         return level, None
-    rows = rows_from_scan_order(levelled)
+    rows = None if rings is None else rows_from_ring_field(rings, levelled)
+    if rows is None:
+        rows = rows_from_scan_order(levelled)
     if rows is None:
         _log.warning("a cloud of %d points has beams that are no sharp elevation cones (90 %% of the points "
-                     "within %.3f deg of their row's elevation) and is not stored ring after ring: its lasers "
-                     "may fire from points off the LiDAR's origin (as a Velodyne HDL-64E's do), which merges "
-                     "its scan rows; its edges will be noisy", len(xyz), np.rad2deg(spread))
+                     "within %.3f deg of their row's elevation), no ring field naming 8 or more lasers, and is "
+                     "not stored ring after ring: its lasers may fire from points off the LiDAR's origin (as a "
+                     "Velodyne HDL-64E's do), which merges its scan rows; its edges will be noisy",
+                     len(xyz), np.rad2deg(spread))
     return level, rows
 
 
@@ -481,7 +512,8 @@ def _sphere_tangents(azimuth: np.ndarray, elevation: np.ndarray) -> tuple[np.nda
     return along_azimuth, along_elevation
 
 
-def lidar_edges(points: np.ndarray, use_intensity: bool = True, min_range: float = 0.5) -> LidarEdges:
+def lidar_edges(points: np.ndarray, use_intensity: bool = True, min_range: float = 0.5,
+                rings: np.ndarray | None = None) -> LidarEdges:
     """Depth and intensity edge points of one cloud (module docstring).
 
     Args:
@@ -491,17 +523,21 @@ def lidar_edges(points: np.ndarray, use_intensity: bool = True, min_range: float
         in the points' own frame.
       use_intensity: also keep intensity edges (needs the fourth column; skipped when it is
         constant, e.g. a cloud without intensity).
+      rings: optional [N] ints, the laser of each point (a PCD's ``ring`` field): the scan rows where
+        the beams are no sharp elevation cones (``scan_frame``).
     Returns: LidarEdges (M may be 0).
     """
     points = np.asarray(points, np.float64)
     if points.ndim != 2 or points.shape[1] not in (3, 4):
         raise ValueError(f"points must be [N, 3] or [N, 4], got shape {points.shape}")
+    if rings is not None and np.shape(rings) != (len(points),):
+        raise ValueError(f"rings must be [{len(points)}] (one per point), got shape {np.shape(rings)}")
     keep = np.all(np.isfinite(points), axis=1) & (np.linalg.norm(points[:, :3], axis=1) > min_range)
     points = points[keep]
     if len(points) < 3:
         return LidarEdges(np.zeros((0, 3), np.float32), np.zeros(0, np.float32), np.zeros((0, 3), np.float32),
                           np.zeros((0, 3), np.float32), np.zeros(0, bool), float("nan"))
-    level, rows = scan_frame(points)
+    level, rows = scan_frame(points, None if rings is None else np.asarray(rings)[keep])
     levelled = np.concatenate([points[:, :3] @ level.T, points[:, 3:]], axis=1)
     nb = scan_neighbours(levelled, rows)
     depth = depth_edge_strength(nb)

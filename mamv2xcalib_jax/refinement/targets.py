@@ -35,6 +35,8 @@ class CameraFrame(NamedTuple):
       intrinsics: [3, 3] K.
       lidar_to_camera: [4, 4] initial extrinsic (p_cam = R p + t).
       distortion: OpenCV coefficients [k] or None.
+      rings: [N] ints, the laser of each point (a PCD's ring field), or None: read only where the
+        beams are no sharp elevation cones (``lidar_features.scan_frame``).
     """
 
     image: np.ndarray
@@ -42,6 +44,7 @@ class CameraFrame(NamedTuple):
     intrinsics: np.ndarray
     lidar_to_camera: np.ndarray
     distortion: np.ndarray | None = None
+    rings: np.ndarray | None = None
 
 
 class CameraTargets(NamedTuple):
@@ -65,12 +68,12 @@ class CameraTargets(NamedTuple):
 def frame_from_record(record) -> CameraFrame:
     """A CameraFrame from a reader's FrameRecord (its image and cloud read from disk)."""
     from mamv2xcalib_jax.readers.images import read_image
-    from mamv2xcalib_jax.readers.pointcloud import read_point_cloud
+    from mamv2xcalib_jax.readers.pointcloud import read_point_cloud_with_rings
 
-    return CameraFrame(image=read_image(record.image_path, record.frame_id),
-                       points=read_point_cloud(record.pointcloud_path, record.frame_id),
+    points, rings, _ = read_point_cloud_with_rings(record.pointcloud_path, record.frame_id)
+    return CameraFrame(image=read_image(record.image_path, record.frame_id), points=points,
                        intrinsics=record.intrinsics, lidar_to_camera=record.lidar_to_camera,
-                       distortion=record.distortion)
+                       distortion=record.distortion, rings=rings)
 
 
 def check_frame(frame: CameraFrame, index: int = 0) -> None:
@@ -84,6 +87,8 @@ def check_frame(frame: CameraFrame, index: int = 0) -> None:
     points = np.asarray(frame.points)
     if points.ndim != 2 or points.shape[1] not in (3, 4):
         raise ValueError(f"{where}: points must be [N, 3] or [N, 4], got {points.shape}")
+    if frame.rings is not None and np.shape(frame.rings) != (len(points),):
+        raise ValueError(f"{where}: rings must be [{len(points)}] (one per point), got {np.shape(frame.rings)}")
     for name, value, shape in (("intrinsics", frame.intrinsics, (3, 3)), ("lidar_to_camera", frame.lidar_to_camera, (4, 4))):
         value = np.asarray(value, np.float64)
         if value.shape != shape:
@@ -229,7 +234,7 @@ def prepare_scene(frames: Sequence[CameraFrame], search: float, sigmas: Sequence
     # One camera: the first frame's focal length turns angles into pixels for all (one map size).
     K0 = np.asarray(frames[0].intrinsics, np.float64)
     focal = float(np.sqrt(K0[0, 0] * K0[1, 1]))
-    edges = [lidar_edges(frame.points, use_intensity=use_intensity) for frame in frames]
+    edges = [lidar_edges(frame.points, use_intensity=use_intensity, rings=frame.rings) for frame in frames]
     steps = [e.angular_step for e in edges if np.isfinite(e.angular_step)]
     step = float(np.median(steps)) if steps else float("nan")
     sigmas = default_sigmas(search, step, focal) if sigmas is None else tuple(float(s) for s in sigmas)
