@@ -9,6 +9,8 @@ DATA ?=
 BENCHMARK ?=
 RUN_DIR ?= runs/$(PRESET)
 ARGS ?=
+# make test's pytest processes (pytest-xdist; each test file stays in one, with its compiled programs).
+TEST_WORKERS ?= 2
 # The cascade after the 20 deg model: each range warm-starts from the one before, and trains
 # the steps at the same position in CASCADE_STEPS (the last one repeats for longer cascades),
 # each capped at CASCADE_MINUTES.
@@ -27,7 +29,7 @@ $(BIN)/.installed: pyproject.toml
 install: $(BIN)/.installed
 
 test: install
-	$(BIN)/python -m pytest -q tests
+	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile tests
 
 train-stage1: install
 	$(BIN)/mamv2xcalib train --stage 1 --preset $(PRESET) --run-dir $(RUN_DIR) $(if $(DATA),--data $(DATA))$(if $(BENCHMARK), --benchmark $(BENCHMARK)) $(ARGS)

@@ -95,7 +95,8 @@ def _free_port() -> int:
 
 
 def test_two_process_eval_equals_one_process_eval_and_counts_each_sample_once(tiny_benchmark, tmp_path):
-    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}  # one CPU device per process
+    env = dict(os.environ, XLA_FLAGS=" ".join(  # one CPU device per process
+        flag for flag in os.environ.get("XLA_FLAGS", "").split() if "device_count" not in flag))
     env["JAX_PLATFORMS"] = "cpu"
     port = _free_port()
     tests_dir = str(Path(__file__).parent)

@@ -146,7 +146,8 @@ print("RESULT" + json.dumps(out))
 
 
 def test_metrics_on_four_devices_equal_one_device_and_count_each_sample_once(tiny_benchmark):
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4", JAX_PLATFORMS="cpu")
+    env = dict(os.environ, XLA_FLAGS=f"{os.environ.get('XLA_FLAGS', '')} --xla_force_host_platform_device_count=4",
+               JAX_PLATFORMS="cpu")
     tests_dir = str(Path(__file__).parent)
     completed = subprocess.run([sys.executable, "-c", SCRIPT, str(tiny_benchmark), tests_dir], env=env,
                                capture_output=True, text=True, timeout=600)
