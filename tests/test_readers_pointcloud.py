@@ -68,14 +68,16 @@ def test_a_ring_field_round_trips_and_follows_the_dropped_rows(tmp_path, compres
         write_pcd(tmp_path / "bad.pcd", points, rings=rings - 1)
 
 
-def test_a_ring_field_that_is_no_laser_number_is_refused(tmp_path):
+def test_a_ring_field_that_is_no_laser_number_is_ignored_with_a_warning(tmp_path, caplog):
     path = tmp_path / "c.pcd"
     path.write_text(
         "VERSION 0.7\nFIELDS x y z laser_id\nSIZE 4 4 4 4\nTYPE F F F F\nCOUNT 1 1 1 1\nWIDTH 2\nHEIGHT 1\n"
         "VIEWPOINT 0 0 0 1 0 0 0\nPOINTS 2\nDATA ascii\n1 2 3 0\n4 5 6 1.5\n"
     )
-    with pytest.raises(DataError, match=r"'laser_id' must hold a whole number.*c\.pcd"):
-        read_point_cloud(path)
+    points, rings, _ = read_point_cloud_with_rings(path)
+    np.testing.assert_array_equal(points, [[1, 2, 3, 0], [4, 5, 6, 0]])
+    assert rings is None
+    assert "'laser_id' holds values that are no laser number" in caplog.text and "c.pcd" in caplog.text
 
 
 def test_kitti_bin(tmp_path):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import pathlib
 import re
 
@@ -9,6 +10,8 @@ import numpy as np
 import pypcd4
 
 from mamv2xcalib_jax.readers.records import data_error
+
+_log = logging.getLogger(__name__)
 
 # Field names that different PCD writers use for the return strength.
 _INTENSITY_FIELDS = ("intensity", "i", "reflectance", "reflectivity")
@@ -49,8 +52,12 @@ def _read_pcd(path: pathlib.Path, frame: str | None) -> tuple[np.ndarray, np.nda
     if ring is not None:
         rings = np.asarray(cloud.pc_data[ring], np.float64).reshape(len(xyz))
         if not np.all(np.isfinite(rings)) or np.any(rings != np.round(rings)) or np.any(rings < 0):
-            raise data_error(f"PCD field {ring!r} must hold a whole number >= 0 per point (the point's laser)", path, frame)
-        rings = rings.astype(np.int32)
+            # Only the refinement reads it, and only for blurred beams: the cloud itself is fine.
+            _log.warning("%s", data_error(f"PCD field {ring!r} holds values that are no laser number (a whole "
+                                          "number >= 0 per point): ignored", path, frame))
+            rings = None
+        else:
+            rings = rings.astype(np.int32)
     return np.concatenate([xyz.reshape(-1, 3), values], axis=-1), rings
 
 
@@ -78,8 +85,8 @@ def read_point_cloud_with_rings(path: str | pathlib.Path, frame: str | None = No
 
     Raises:
       DataError: naming the file (and frame) if it is missing, unparsable, truncated, lacks x/y/z,
-        has a ring field that is not a whole number >= 0 per point, has an unknown suffix, or holds no
-        finite point.
+        has an unknown suffix, or holds no finite point. A ring field that is not a whole number >= 0
+        per point is ignored (rings None) with a warning naming the file.
     """
     path = pathlib.Path(path)
     if not path.is_file():
