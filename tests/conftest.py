@@ -7,8 +7,7 @@ import os
 # XLA:CPU spends much of a tiny network's compile in LLVM's optimisation passes (a tiny stage-2 train
 # step: 37 s at the default level, 18 s at 0), and the suite compiles dozens of such programs while
 # running each for a few steps. Set before JAX starts its backend; subprocesses inherit it.
-TEST_XLA_FLAGS = "--xla_backend_optimization_level=0"
-os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {TEST_XLA_FLAGS}".strip()
+os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} --xla_backend_optimization_level=0".strip()
 
 import jax  # noqa: E402
 import pytest  # noqa: E402

@@ -133,8 +133,10 @@ def test_the_copy_keeps_each_beam_as_its_ring_through_the_laser_offset(tmp_path)
     # 8 of the 16 beams kept (0, 2, 4, 6, 9, 11, 13, 15), the upper four raised; each point's ring is its
     # beam in the source, found before the offset moved it.
     kept = np.isin(beam, np.unique(np.round(np.linspace(0, 15, 8)).astype(int)))
-    copied, rings = copied[np.argsort(copied[:, 0])], rings[np.argsort(copied[:, 0])]
-    source, source_beam = points[kept][np.argsort(points[kept, 0])], beam[kept][np.argsort(points[kept, 0])]
+    by_x = np.argsort(copied[:, 0])
+    copied, rings = copied[by_x], rings[by_x]
+    by_x = np.argsort(points[kept, 0])
+    source, source_beam = points[kept][by_x], beam[kept][by_x]
     np.testing.assert_allclose(copied[:, [0, 1]], source[:, [0, 1]], rtol=1e-6)
     np.testing.assert_array_equal(rings, source_beam)
     np.testing.assert_allclose(copied[:, 2] - source[:, 2], np.where(source_beam >= 9, 0.2, 0.0), atol=1e-5)

@@ -25,6 +25,11 @@ _PCD_ENCODINGS = {
 }
 
 
+def _are_laser_numbers(values: np.ndarray) -> bool:
+    """Whether [N] values are whole numbers >= 0 (a ring field's laser numbers)."""
+    return bool(np.all(np.isfinite(values)) and np.all(values == np.round(values)) and np.all(values >= 0))
+
+
 def _read_pcd(path: pathlib.Path, frame: str | None) -> tuple[np.ndarray, np.ndarray | None]:
     with open(path, "rb") as f:
         head = f.read(4096)
@@ -51,7 +56,7 @@ def _read_pcd(path: pathlib.Path, frame: str | None) -> tuple[np.ndarray, np.nda
     rings = None
     if ring is not None:
         rings = np.asarray(cloud.pc_data[ring], np.float64).reshape(len(xyz))
-        if not np.all(np.isfinite(rings)) or np.any(rings != np.round(rings)) or np.any(rings < 0):
+        if not _are_laser_numbers(rings):
             # Only the refinement reads it, and only for blurred beams: the cloud itself is fine.
             _log.warning("%s", data_error(f"PCD field {ring!r} holds values that are no laser number (a whole "
                                           "number >= 0 per point): ignored", path, frame))
@@ -144,8 +149,8 @@ def write_pcd(path: str | pathlib.Path, points: np.ndarray, compression: str = "
     if rings is None:
         cloud = pypcd4.PointCloud.from_xyzi_points(points)
     else:
-        rings = np.asarray(rings)
-        if rings.shape != (len(points),) or np.any(rings != np.round(rings)) or np.any((rings < 0) | (rings > 65535)):
+        rings = np.asarray(rings, np.float64)
+        if rings.shape != (len(points),) or not _are_laser_numbers(rings) or np.any(rings > 65535):
             raise ValueError(f"rings must be [{len(points)}] whole numbers in 0..65535, got shape {rings.shape}")
         columns = [points[:, k] for k in range(4)] + [rings.astype(np.uint16)]
         cloud = pypcd4.PointCloud.from_points(columns, ("x", "y", "z", "intensity", "ring"), (np.float32,) * 4 + (np.uint16,))
