@@ -13,8 +13,9 @@ from mamv2xcalib_jax.refinement.image_features import (
     image_edges,
     orientation_channels,
 )
-from mamv2xcalib_jax.refinement.lidar_features import (levelling_rotation, lidar_edges, rows_from_ring_field,
-                                                       rows_from_scan_order, scan_frame, scan_neighbours, spin_axis)
+from mamv2xcalib_jax.refinement.lidar_features import (DEPTH_EDGE_MIN, depth_edge_strength, levelling_rotation,
+                                                       lidar_edges, rows_from_ring_field, rows_from_scan_order,
+                                                       scan_frame, scan_neighbours, spin_axis)
 from mamv2xcalib_jax.refinement.targets import (CameraFrame, build_targets, check_frame, default_sigmas,
                                                 prepare_scene)
 
@@ -130,6 +131,67 @@ def test_a_pole_against_the_sky_is_an_edge_but_lost_returns_are_bridged():
     below_top = elevation < np.deg2rad(-1.5)
     assert not np.any(below_top & (np.abs(direction - np.deg2rad(-40)) < 3 * STEP))
     assert np.all(np.abs(elevation[~upper & ~below_top] - np.deg2rad(-1.0)) <= STEP / 2 + 1e-5)
+
+
+def test_a_scan_thinned_at_random_reads_its_gaps_as_dropped_points_not_as_sky():
+    # The panel scene with a far building (at 50 m, behind the wall for azimuth in [-120, -100) deg),
+    # so that the wall lies within half the cloud's reach, where a gap may be sky.
+    far = lambda az, el: np.where(np.abs(az + np.deg2rad(110)) < np.deg2rad(10), 50.0, panel(az, el))
+    points, az, _ = spinning_scan(far)
+    assert scan_neighbours(points).regular_share > 0.95 and scan_neighbours(points).regular
+    keep = np.random.default_rng(0).random(len(points)) < 0.25
+    thinned, az = points[keep], az[keep]
+    nb = scan_neighbours(thinned)
+    assert 0.15 < nb.regular_share < 0.35 and not nb.regular
+    # Read as a regular scan (every missing neighbour empty space), the long gaps on the flat wall at
+    # 20 m would be sky and its points edges.
+    as_regular = nb._replace(empty_left=nb.left < 0, empty_right=nb.right < 0, empty_down=nb.down < 0,
+                             empty_up=nb.up < 0)
+    assert np.sum((depth_edge_strength(as_regular).strength >= DEPTH_EDGE_MIN) & (nb.range > 15.0)) > 20
+    # Read as dropped points, the edges are the panel's border columns at 10 m, where the range steps.
+    edges = lidar_edges(thinned, use_intensity=False)
+    assert len(edges.points) >= 16
+    direction = np.arctan2(edges.points[:, 1], edges.points[:, 0])
+    on_panel = np.abs(np.linalg.norm(edges.points, axis=1) - 10.0) < 1e-3
+    to_border = np.minimum(np.abs(direction - np.deg2rad(10)), np.abs(direction - np.deg2rad(20)))
+    # (The wall's own edges: its columns beside the far building, a range step too.) Elsewhere a gap is
+    # read as empty space only where no adjacent row returned either, which a random draw leaves
+    # about once in a thousand points.
+    at_building = np.minimum(np.abs(direction + np.deg2rad(120)), np.abs(direction + np.deg2rad(100))) < 12 * STEP
+    explained = on_panel & (to_border < 12 * STEP) | ~on_panel & at_building
+    assert np.sum(~explained) <= 0.002 * len(thinned)
+    assert np.sum(on_panel) >= 16
+
+
+def test_a_thinned_scan_keeps_the_sky_where_no_adjacent_row_returned():
+    # A pole before a wall at 20 m that ends at the horizon (sky above it), and a far building at 50 m
+    # (the wall within half the cloud's reach); half the points kept at random.
+    def scene(az, el):
+        pole = np.abs(az - np.deg2rad(30)) < 1.6 * STEP
+        building = np.abs(az + np.deg2rad(110)) < np.deg2rad(10)
+        return np.where(pole, 8.0, np.where(el < 0, np.where(building, 50.0, 20.0), np.nan))
+
+    points, _, el = spinning_scan(scene)
+    keep = np.random.default_rng(0).random(len(points)) < 0.5
+    points, el = points[keep], el[keep]
+    nb = scan_neighbours(points)
+    assert not nb.regular
+    direction = np.arctan2(points[:, 1], points[:, 0])
+    at_pole = np.abs(direction - np.deg2rad(30)) < 3 * STEP
+    wall = ~at_pole & (np.linalg.norm(points[:, :3], axis=1) < 30.0)
+    edges = depth_edge_strength(nb).strength >= DEPTH_EDGE_MIN
+    none = np.zeros(len(points), bool)
+    no_evidence = depth_edge_strength(nb._replace(empty_left=none, empty_right=none, empty_down=none,
+                                                  empty_up=none)).strength >= DEPTH_EDGE_MIN
+    # The wall's top beam has the sky above it and the pole the sky beside it: edges, which a gap read
+    # as no evidence would lose.
+    # (At the building's sides the range steps: edges by any rule.)
+    beside_building = np.minimum(np.abs(direction + np.deg2rad(120)), np.abs(direction + np.deg2rad(100))) < 12 * STEP
+    top = el == el[el < 0].max()
+    assert np.mean(edges[top & wall]) > 0.9 and not np.any(no_evidence[top & wall & ~beside_building])
+    assert np.sum(edges & at_pole & (el > 0)) >= 3 and not np.any(no_evidence & at_pole & (el > 0))
+    # Below the top beam the wall's gaps are dropped points (the rows beside returned there): no edges.
+    assert np.sum(edges & ~top & wall & ~beside_building) <= 0.002 * len(points)
 
 
 def tilt(points, rotation_vector_deg):

@@ -16,7 +16,8 @@ sees as an image edge), and zero on flat ground seen at a grazing angle (where c
 lie metres apart) and on concave creases. A neighbour missing inside the scanned field (sky, a
 surface that did not return) has disparity 0, so a pole against the sky is an edge, unless the
 point lies beyond half the cloud's reach (then the range limit may have ended the returns: the far
-end of a road is no contour); short gaps (a few lost returns) are bridged; beyond the first or
+end of a road is no contour) or the scan is not regular (a cloud thinned at random: most of its gaps
+are dropped points, not empty space); short gaps (a few lost returns) are bridged; beyond the first or
 last row, or towards a row too far away in elevation to say where the contour lies, nothing is
 known and that direction is skipped.
 
@@ -57,6 +58,11 @@ _BRIDGED_STEPS = 4.5
 _BRIDGED_ROWS = 2
 # Rows further apart than this many azimuth steps cannot place a contour between them.
 _MAX_ROW_SPACING_STEPS = 5.0
+# A scan is regular when this share of its rows' azimuth gaps are single steps (within 1.5 times a
+# row's 5th-percentile gap): a spinning LiDAR's raw rows hold 95-98 % (the rest lost returns); a cloud
+# thinned at random or a pattern without rows holds about the share of points kept (25 % of them:
+# 0.24). Only on a regular scan does a gap say that nothing returned there.
+_REGULAR_SHARE = 0.8
 # The spin axis is estimated from this many points, pairing each with one of the next this many
 # points in azimuth (one column of a 128-beam unit, twice); the chords fit a spinning scan when their
 # median |chord . axis| is below the residual limit (0.6 deg from perpendicular), and the estimate has
@@ -80,6 +86,12 @@ class ScanNeighbours(NamedTuple):
       azimuth_step: [N] float64 radians, the typical azimuth spacing of the point's row.
       row_below, row_above: [N] float64 radians, elevation spacing to the adjacent rows (the
         azimuth step where there is none).
+      empty_left, empty_right, empty_down, empty_up: [N] bool, nothing returned in that direction (no
+        neighbour there) and the scan says it is empty space: on a regular scan every missing
+        neighbour; on one that is not (``regular``), only where the adjacent rows have no return there
+        either (a gap in a row), or the adjacent row none within a few of its steps (above, below).
+      regular_share: the median over rows (of 50 points or more) of the share of azimuth gaps that
+        are single scan steps (within 1.5 times the row's 5th-percentile gap).
     """
 
     left: np.ndarray
@@ -94,6 +106,16 @@ class ScanNeighbours(NamedTuple):
     azimuth_step: np.ndarray
     row_below: np.ndarray
     row_above: np.ndarray
+    empty_left: np.ndarray
+    empty_right: np.ndarray
+    empty_down: np.ndarray
+    empty_up: np.ndarray
+    regular_share: float
+
+    @property
+    def regular(self) -> bool:
+        """Whether the rows are sampled at a regular step, so that a gap means nothing returned."""
+        return self.regular_share >= _REGULAR_SHARE
 
 
 class LidarEdges(NamedTuple):
@@ -355,7 +377,8 @@ def scan_neighbours(points: np.ndarray, point_rows: np.ndarray | None = None) ->
     n, rows = len(xyz), row.max() + 1
     left, right, down, up = (np.full(n, -1, np.int64) for _ in range(4))
     known_down, known_up = np.zeros(n, bool), np.zeros(n, bool)
-    members, row_azimuth, step, row_elevation = [], [], np.empty(rows), np.empty(rows)
+    members, row_azimuth, step, row_elevation, shares = [], [], np.empty(rows), np.empty(rows), []
+    typical_gaps = []
     for r in range(rows):
         idx = np.flatnonzero(row == r)
         idx = idx[np.argsort(azimuth[idx], kind="stable")]
@@ -367,15 +390,24 @@ def scan_neighbours(points: np.ndarray, point_rows: np.ndarray | None = None) ->
         # The median spacing ignores the long gaps where nothing returned.
         step[r] = np.median(gaps) if len(gaps) else 2 * np.pi
         row_elevation[r] = np.median(elevation[idx])
+        if len(gaps) >= 50:
+            shares.append(np.mean(gaps <= 1.5 * np.percentile(gaps, 5)))
+            typical_gaps.append(np.mean(gaps[gaps <= np.percentile(gaps, 95)]))
         if len(idx) > 1:
             # Cyclic: the scan wraps at +-180 deg. Short gaps (a few lost returns) are bridged.
             following = np.roll(idx, -1)
             close = np.mod(np.roll(az, -1) - az, 2 * np.pi) <= _BRIDGED_STEPS * step[r]
             right[idx[close]] = following[close]
             left[following[close]] = idx[close]
+    regular_share = float(np.median(shares)) if shares else 0.0
+    regular = regular_share >= _REGULAR_SHARE
+    empty_left, empty_right = left < 0, right < 0
+    empty_down, empty_up = np.zeros(n, bool), np.zeros(n, bool)
+    if not regular and typical_gaps:
+        _empty_gaps(members, row_azimuth, float(np.median(typical_gaps)), right, empty_left, empty_right)
     for r in range(rows):
         idx, az = members[r], row_azimuth[r]
-        for target, known, direction in ((down, known_down, -1), (up, known_up, 1)):
+        for target, known, empty, direction in ((down, known_down, empty_down, -1), (up, known_up, empty_up, 1)):
             adjacent = r + direction
             if not 0 <= adjacent < rows:
                 continue
@@ -383,6 +415,11 @@ def scan_neighbours(points: np.ndarray, point_rows: np.ndarray | None = None) ->
                 continue
             known[idx] = True
             found = np.zeros(len(idx), bool)
+            # Where the scan is not regular, a return of the adjacent row within a few of its steps
+            # says the direction is not empty, though too far to be the neighbour.
+            may_be_empty = True if regular else (_nearest_azimuth_gap(members[adjacent], row_azimuth[adjacent], az,
+                                                                      azimuth)
+                                                 > _BRIDGED_STEPS * max(step[r], step[adjacent]))
             for other in range(adjacent, adjacent + direction * _BRIDGED_ROWS, direction):
                 if not 0 <= other < rows or abs(row_elevation[other] - row_elevation[r]) > _MAX_ROW_SPACING_STEPS * step[r]:
                     break
@@ -395,23 +432,73 @@ def scan_neighbours(points: np.ndarray, point_rows: np.ndarray | None = None) ->
                 ok = ~found & (np.minimum(d_lo, d_hi) <= 1.5 * max(step[r], step[other]))
                 target[idx[ok]] = nearest[ok]
                 found |= ok
+            empty[idx] = ~found & may_be_empty
     spacing = np.diff(row_elevation)
     below = np.concatenate([[step[0]], spacing])
     above = np.concatenate([spacing, [step[-1]]])
     return ScanNeighbours(left=left, right=right, down=down, up=up, known_down=known_down, known_up=known_up,
                           azimuth=azimuth, elevation=elevation, range=distance, azimuth_step=step[row],
-                          row_below=below[row], row_above=above[row])
+                          row_below=below[row], row_above=above[row], empty_left=empty_left,
+                          empty_right=empty_right, empty_down=empty_down, empty_up=empty_up,
+                          regular_share=regular_share)
 
 
-def _across(values, angle, before, after, steps, missing_value):
+def _nearest_azimuth_gap(row_points: np.ndarray, row_azimuth: np.ndarray, az: np.ndarray,
+                         azimuth: np.ndarray) -> np.ndarray:
+    """Angle from each of the azimuths az [M] to the nearest return of one row (its point indices and
+    their sorted azimuths; ``azimuth`` of every point), radians. [M]."""
+    pos = np.searchsorted(row_azimuth, az)
+    lo, hi = row_points[(pos - 1) % len(row_points)], row_points[pos % len(row_points)]
+    return np.minimum(np.abs(_wrap(azimuth[lo] - az)), np.abs(_wrap(azimuth[hi] - az)))
+
+
+def _returns_between(row_azimuth: np.ndarray, start: np.ndarray, length: np.ndarray) -> np.ndarray:
+    """Returns of one row (sorted azimuths in [-pi, pi]) strictly inside each azimuth interval
+    (start [M] radians, any; length [M] > 0, running towards growing azimuth, cyclic). [M] int."""
+    start = _wrap(start)
+    end = start + length
+    count = np.searchsorted(row_azimuth, end, "left") - np.searchsorted(row_azimuth, start, "right")
+    wrapped = end > np.pi
+    count[wrapped] += np.searchsorted(row_azimuth, end[wrapped] - 2 * np.pi, "left")
+    return count
+
+
+def _empty_gaps(members, row_azimuth, typical_gap, right, empty_left, empty_right) -> None:
+    """On a scan that is not regular, keep a gap in a row as empty space only where both adjacent rows
+    (one at the first or last row) have no return inside it either, away from its ends by 1.5 typical
+    gaps (where a narrow object's own returns may lie), over at least 4 more of them (a shorter stretch
+    may be empty by chance); updates empty_left / empty_right [N] in place.
+
+    Args: members, row_azimuth: per row, its point indices and their sorted azimuths; typical_gap:
+      radians, the scan's mean azimuth gap within its rows; right: [N] the right neighbours (-1 across
+      a gap).
+    """
+    margin = 1.5 * typical_gap
+    for r, (idx, az) in enumerate(zip(members, row_azimuth)):
+        gap = np.flatnonzero(right[idx] < 0)
+        if len(idx) < 2 or not len(gap):
+            continue
+        following = (gap + 1) % len(idx)
+        length = np.mod(az[following] - az[gap], 2 * np.pi)
+        empty = length - 2 * margin >= 4 * typical_gap
+        for adjacent in (r - 1, r + 1):
+            if 0 <= adjacent < len(members):
+                empty[empty] &= _returns_between(row_azimuth[adjacent], az[gap[empty]] + margin,
+                                                 length[empty] - 2 * margin) == 0
+        empty_right[idx[gap]] = empty
+        empty_left[idx[following]] = empty
+
+
+def _across(values, angle, before, after, steps, missing):
     """A value and its neighbours on both sides along one scan direction.
 
     Args: values, angle: [N]; before / after: [N] neighbour indices (-1: nothing returned there,
-      read as missing_value one scan step away); steps: ([N], [N]) those steps before and after.
+      read as the value ``missing`` gives that side, one scan step away); steps: ([N], [N]) those
+      steps before and after; missing: ([N], [N]) values before and after.
     Returns ([N] value before, [N] value after, [N] angle offset before (< 0), [N] after (> 0)).
     """
-    a = np.where(before >= 0, values[before], missing_value)
-    b = np.where(after >= 0, values[after], missing_value)
+    a = np.where(before >= 0, values[before], missing[0])
+    b = np.where(after >= 0, values[after], missing[1])
     da = np.where(before >= 0, _wrap(angle[before] - angle), -steps[0])
     db = np.where(after >= 0, _wrap(angle[after] - angle), steps[1])
     # A neighbour at the point's own angle (a double return) gives no direction: one step instead.
@@ -420,10 +507,10 @@ def _across(values, angle, before, after, steps, missing_value):
     return a, b, da, db
 
 
-def _edge_terms(values, angle, before, after, steps, missing_value, usable):
+def _edge_terms(values, angle, before, after, steps, missing, usable):
     """Along one scan direction: the value predicted from the two neighbours (linear in angle), the
     slope across, and the angle offset of the neighbour with the lower value. [N] each."""
-    a, b, da, db = _across(values, angle, before, after, steps, missing_value)
+    a, b, da, db = _across(values, angle, before, after, steps, missing)
     predicted = a + (b - a) * (-da) / (db - da)
     slope = (b - a) / (db - da)
     lower = np.where(a < b, da, db)
@@ -452,17 +539,20 @@ class DepthEdges(NamedTuple):
 def depth_edge_strength(nb: ScanNeighbours) -> DepthEdges:
     """Occluding-contour strength of every point (module docstring) and where its contour lies."""
     disparity = 1.0 / nb.range
-    # Nothing returned reads as disparity 0 (nothing within reach), except next to points beyond
-    # half the cloud's reach, whose neighbours may have been lost to the range limit (the far end
-    # of a road is no contour): there it reads as the point's own disparity, no evidence.
+    # Nothing returned reads as disparity 0 (nothing within reach) where the scan says the direction is
+    # empty (``ScanNeighbours.empty_*``), except next to points beyond half the cloud's reach, whose
+    # neighbours may have been lost to the range limit (the far end of a road is no contour); else
+    # (dropped points, in a scan that is not regular) it reads as the point's own disparity, no evidence.
     reach = np.percentile(nb.range, 99.9)
-    nothing = np.where(nb.range < 0.5 * reach, 0.0, disparity)
+    within_reach = nb.range < 0.5 * reach
+    nothing = lambda empty: np.where(empty & within_reach, 0.0, disparity)
     has_any_h = (nb.left >= 0) | (nb.right >= 0)
     has_any_v = (nb.down >= 0) | (nb.up >= 0)
     along_row, across_rows = (nb.azimuth_step, nb.azimuth_step), (nb.row_below, nb.row_above)
-    pred_h, slope_h, far_h = _edge_terms(disparity, nb.azimuth, nb.left, nb.right, along_row, nothing,
-                                         has_any_h)
-    pred_v, slope_v, far_v = _edge_terms(disparity, nb.elevation, nb.down, nb.up, across_rows, nothing,
+    pred_h, slope_h, far_h = _edge_terms(disparity, nb.azimuth, nb.left, nb.right, along_row,
+                                         (nothing(nb.empty_left), nothing(nb.empty_right)), has_any_h)
+    pred_v, slope_v, far_v = _edge_terms(disparity, nb.elevation, nb.down, nb.up, across_rows,
+                                         (nothing(nb.empty_down), nothing(nb.empty_up)),
                                          nb.known_down & nb.known_up & has_any_v)
     strength_h = np.clip(1.0 - pred_h / disparity, 0.0, 1.0)
     strength_v = np.clip(1.0 - pred_v / disparity, 0.0, 1.0)
