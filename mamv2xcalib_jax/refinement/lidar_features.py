@@ -16,8 +16,9 @@ sees as an image edge), and zero on flat ground seen at a grazing angle (where c
 lie metres apart) and on concave creases. A neighbour missing inside the scanned field (sky, a
 surface that did not return) has disparity 0, so a pole against the sky is an edge, unless the
 point lies beyond half the cloud's reach (then the range limit may have ended the returns: the far
-end of a road is no contour) or the scan is not regular (a cloud thinned at random: most of its gaps
-are dropped points, not empty space); short gaps (a few lost returns) are bridged; beyond the first or
+end of a road is no contour). On a scan that is not regular (a cloud thinned at random, whose gaps are
+mostly dropped points) a gap counts as empty space only where the adjacent rows returned nothing inside
+it either, else it is no evidence either way. Short gaps (a few lost returns) are bridged; beyond the first or
 last row, or towards a row too far away in elevation to say where the contour lies, nothing is
 known and that direction is skipped.
 
@@ -61,7 +62,8 @@ _MAX_ROW_SPACING_STEPS = 5.0
 # A scan is regular when this share of its rows' azimuth gaps are single steps (within 1.5 times a
 # row's 5th-percentile gap): a spinning LiDAR's raw rows hold 95-98 % (the rest lost returns); a cloud
 # thinned at random or a pattern without rows holds about the share of points kept (25 % of them:
-# 0.24). Only on a regular scan does a gap say that nothing returned there.
+# 0.24). On a regular scan every gap says that nothing returned there; on another, only a gap in which
+# the adjacent rows returned nothing either (``_empty_gaps``).
 _REGULAR_SHARE = 0.8
 # The spin axis is estimated from this many points, pairing each with one of the next this many
 # points in azimuth (one column of a 128-beam unit, twice); the chords fit a spinning scan when their
