@@ -3,7 +3,10 @@
 # 3 self-test trials per camera (the prefix of round15/robustness.sh's seeded trials), on 7 copies
 # (keep 0.5 and 0.25, several seeds). Run once from this checkout and once from a worktree of the code
 # before (a gap read as empty space on every scan), as `bash thinned_ab.sh LABEL`; results in
-# /tmp/thinned_ab/LABEL_<copy>/self_test.json (thinned_ab_table.py prints the table).
+# /tmp/thinned_ab/LABEL_<copy>/self_test.json, copied here to thinned/LABEL_<copy>.json (thinned_ab_table.py prints
+# the tables: thinned_ab.txt). Labels: before (3aa0041, a worktree), noevidence (a gap in a scan that is not regular
+# is never empty space: b7375fb without _empty_gaps, never committed), coherent (b7375fb, kept); the first two ran
+# the same calibrate command from a scratch copy of this loop, two at a time.
 # Run from a checkout that is not being edited (the working tree is imported).
 cd "$(dirname "$0")/../../.."
 D=${DEGRADED:-/tmp/degraded}
