@@ -139,6 +139,7 @@ def test_a_scan_thinned_at_random_reads_its_gaps_as_dropped_points_not_as_sky():
     far = lambda az, el: np.where(np.abs(az + np.deg2rad(110)) < np.deg2rad(10), 50.0, panel(az, el))
     points, az, _ = spinning_scan(far)
     assert scan_neighbours(points).regular_share > 0.95 and scan_neighbours(points).regular
+    assert scan_neighbours(points[::97]).regular  # rows too short to judge read as a raw scan's
     keep = np.random.default_rng(0).random(len(points)) < 0.25
     thinned, az = points[keep], az[keep]
     nb = scan_neighbours(thinned)

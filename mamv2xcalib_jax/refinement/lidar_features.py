@@ -93,7 +93,7 @@ class ScanNeighbours(NamedTuple):
         neighbour; on one that is not (``regular``), only where the adjacent rows have no return there
         either (a gap in a row), or the adjacent row none within a few of its steps (above, below).
       regular_share: the median over rows (of 50 points or more) of the share of azimuth gaps that
-        are single scan steps (within 1.5 times the row's 5th-percentile gap).
+        are single scan steps (within 1.5 times the row's 5th-percentile gap); 1 without such rows.
     """
 
     left: np.ndarray
@@ -401,7 +401,8 @@ def scan_neighbours(points: np.ndarray, point_rows: np.ndarray | None = None) ->
             close = np.mod(np.roll(az, -1) - az, 2 * np.pi) <= _BRIDGED_STEPS * step[r]
             right[idx[close]] = following[close]
             left[following[close]] = idx[close]
-    regular_share = float(np.median(shares)) if shares else 0.0
+    # Rows too short to judge (a tiny cloud) are read as a raw scan's, as the recorded ones are.
+    regular_share = float(np.median(shares)) if shares else 1.0
     regular = regular_share >= _REGULAR_SHARE
     empty_left, empty_right = left < 0, right < 0
     empty_down, empty_up = np.zeros(n, bool), np.zeros(n, bool)
