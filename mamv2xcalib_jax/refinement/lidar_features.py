@@ -420,19 +420,13 @@ def scan_neighbours(points: np.ndarray, point_rows: np.ndarray | None = None) ->
             found = np.zeros(len(idx), bool)
             # Where the scan is not regular, a return of the adjacent row within a few of its steps
             # says the direction is not empty, though too far to be the neighbour.
-            may_be_empty = True if regular else (_nearest_azimuth_gap(members[adjacent], row_azimuth[adjacent], az,
-                                                                      azimuth)
+            may_be_empty = True if regular else (_nearest_in_row(members[adjacent], row_azimuth[adjacent], az, azimuth)[1]
                                                  > _BRIDGED_STEPS * max(step[r], step[adjacent]))
             for other in range(adjacent, adjacent + direction * _BRIDGED_ROWS, direction):
                 if not 0 <= other < rows or abs(row_elevation[other] - row_elevation[r]) > _MAX_ROW_SPACING_STEPS * step[r]:
                     break
-                o_idx, o_az = members[other], row_azimuth[other]
-                pos = np.searchsorted(o_az, az)
-                lo, hi = o_idx[(pos - 1) % len(o_idx)], o_idx[pos % len(o_idx)]
-                d_lo = np.abs(_wrap(azimuth[lo] - az))
-                d_hi = np.abs(_wrap(azimuth[hi] - az))
-                nearest = np.where(d_lo <= d_hi, lo, hi)
-                ok = ~found & (np.minimum(d_lo, d_hi) <= 1.5 * max(step[r], step[other]))
+                nearest, apart = _nearest_in_row(members[other], row_azimuth[other], az, azimuth)
+                ok = ~found & (apart <= 1.5 * max(step[r], step[other]))
                 target[idx[ok]] = nearest[ok]
                 found |= ok
             empty[idx] = ~found & may_be_empty
@@ -446,13 +440,19 @@ def scan_neighbours(points: np.ndarray, point_rows: np.ndarray | None = None) ->
                           regular_share=regular_share)
 
 
-def _nearest_azimuth_gap(row_points: np.ndarray, row_azimuth: np.ndarray, az: np.ndarray,
-                         azimuth: np.ndarray) -> np.ndarray:
-    """Angle from each of the azimuths az [M] to the nearest return of one row (its point indices and
-    their sorted azimuths; ``azimuth`` of every point), radians. [M]."""
+def _nearest_in_row(row_points: np.ndarray, row_azimuth: np.ndarray, az: np.ndarray,
+                    azimuth: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The return of one row nearest in azimuth to each of the azimuths az [M] (cyclic).
+
+    Args: row_points, row_azimuth: the row's point indices and their sorted azimuths (radians);
+      az: [M] radians; azimuth: [N] every point's azimuth.
+    Returns: ([M] point indices, [M] their angles from az, radians).
+    """
     pos = np.searchsorted(row_azimuth, az)
     lo, hi = row_points[(pos - 1) % len(row_points)], row_points[pos % len(row_points)]
-    return np.minimum(np.abs(_wrap(azimuth[lo] - az)), np.abs(_wrap(azimuth[hi] - az)))
+    d_lo = np.abs(_wrap(azimuth[lo] - az))
+    d_hi = np.abs(_wrap(azimuth[hi] - az))
+    return np.where(d_lo <= d_hi, lo, hi), np.minimum(d_lo, d_hi)
 
 
 def _returns_between(row_azimuth: np.ndarray, start: np.ndarray, length: np.ndarray) -> np.ndarray:
