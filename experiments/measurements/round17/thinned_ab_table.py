@@ -1,5 +1,5 @@
 """The table of thinned_ab.sh's runs: per copy, before / after, mean and per camera, within 1 deg.
-Run: python thinned_ab_table.py DIR BEFORE_LABEL AFTER_LABEL (DIR holds LABEL_<copy>.json, as thinned/ here)."""
+Copies without an AFTER run are left out. Run: python thinned_ab_table.py DIR BEFORE_LABEL AFTER_LABEL (DIR holds LABEL_<copy>.json, as thinned/ here)."""
 import json
 import sys
 from pathlib import Path
@@ -9,6 +9,8 @@ copies = sorted({p.stem.split("_", 1)[1] for p in root.iterdir() if p.name.start
 print("| copy | before: mean, within 1 deg, per camera | after |\n|---|---|---|")
 totals = {before: [], after: []}
 for copy in copies:
+    if not (root / f"{after}_{copy}.json").exists():
+        continue
     cells = []
     for label in (before, after):
         test = json.loads((root / f"{label}_{copy}.json").read_text())
