@@ -418,14 +418,14 @@ def scan_neighbours(points: np.ndarray, point_rows: np.ndarray | None = None) ->
                 continue
             known[idx] = True
             found = np.zeros(len(idx), bool)
-            # Where the scan is not regular, a return of the adjacent row within a few of its steps
-            # says the direction is not empty, though too far to be the neighbour.
-            may_be_empty = True if regular else (_nearest_in_row(members[adjacent], row_azimuth[adjacent], az, azimuth)[1]
-                                                 > _BRIDGED_STEPS * max(step[r], step[adjacent]))
             for other in range(adjacent, adjacent + direction * _BRIDGED_ROWS, direction):
                 if not 0 <= other < rows or abs(row_elevation[other] - row_elevation[r]) > _MAX_ROW_SPACING_STEPS * step[r]:
                     break
                 nearest, apart = _nearest_in_row(members[other], row_azimuth[other], az, azimuth)
+                if other == adjacent:
+                    # Where the scan is not regular, a return of the adjacent row within a few of its
+                    # steps says the direction is not empty, though too far to be the neighbour.
+                    may_be_empty = regular | (apart > _BRIDGED_STEPS * max(step[r], step[adjacent]))
                 ok = ~found & (apart <= 1.5 * max(step[r], step[other]))
                 target[idx[ok]] = nearest[ok]
                 found |= ok
