@@ -1,18 +1,22 @@
 """Calibration without ground truth: averaging rotations, and a cascade's correction applied."""
 
+import dataclasses
+
+import flax.linen as nn
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from conftest import TINY_MODEL
 from mamv2xcalib_jax.calibration.network_estimate import average_rotation, calibrate
+from mamv2xcalib_jax.calibration.views import VIEW_SETS
 from mamv2xcalib_jax.devices import data_mesh
 from mamv2xcalib_jax.experiment import experiment_preset
 from mamv2xcalib_jax.geometry import euler_xyz_to_matrix, matrix_to_quaternion, rotation_angle
 from mamv2xcalib_jax.inference import CascadeStage
 from mamv2xcalib_jax.pipeline.loader import BatchLoader
 from mamv2xcalib_jax.readers import load_frames
-from test_evaluation import FixedCorrection
+from test_evaluation import FixedCorrection, _Output
 
 
 def test_average_rotation_recovers_the_centre_of_noisy_rotations():
@@ -60,3 +64,42 @@ def test_calibrate_refines_by_default_and_not_with_the_alignment_gate():
     assert wanted("--refine-set", "steps=10") is True
     with pytest.raises(ValueError, match="--refine-set"):
         wanted("--no-refine", "--refine-set", "steps=10")
+
+
+class PrincipalPointProbe(nn.Module):
+    """Turns about the camera's y axis by an angle read off the principal point it is given, so each
+    view of a frame (another crop, another K) gets its own answer."""
+
+    def __call__(self, image, depth, train=False, intrinsics=None):
+        half_angle = 0.002 * (intrinsics[:, 0, 2] - image.shape[2] / 2)
+        q = jnp.stack([jnp.cos(half_angle), 0 * half_angle, jnp.sin(half_angle), 0 * half_angle], axis=-1)
+        return _Output(quaternions=q[None])
+
+
+def test_every_view_of_every_frame_is_averaged_with_its_own_intrinsics(tiny_benchmark):
+    import pytest
+
+    from mamv2xcalib_jax.calibration.camera import Method, calibrate_camera, load_camera
+    from mamv2xcalib_jax.pipeline.samples import network_intrinsics
+
+    config = experiment_preset("cpu", 1, TINY_MODEL)
+    records = [r for r in load_frames(tiny_benchmark, "test")][:3]
+    views = VIEW_SETS["corners"]
+    stage = CascadeStage("probe", PrincipalPointProbe(), {}, config)
+    mesh = data_mesh(jax.devices()[:1])
+    method = Method((stage,), None, views=views)
+    data = load_camera("cam", records, config, method, mesh)
+    result = calibrate_camera(data, method, mesh)
+    assert len(result.network.per_sample) == len(records) * len(views)
+    # The answer is the mean of one y-rotation per (view, frame) at that view's own principal point.
+    angles = [2 * 0.002 * (network_intrinsics(r.intrinsics, r.image_size, dataclasses.replace(config.data, view_crop=v))[0, 2]
+                           - config.data.width / 2) for v in views for r in records]
+    assert np.ptp(angles) > np.deg2rad(1.0)  # the views differ
+    expected = average_rotation(np.asarray(euler_xyz_to_matrix(jnp.stack([0 * jnp.asarray(angles), jnp.asarray(angles),
+                                                                          0 * jnp.asarray(angles)], -1))))
+    np.testing.assert_allclose(result.correction, expected, atol=1e-5)
+    whole = calibrate_camera(load_camera("cam", records, config, Method((stage,), None), mesh), Method((stage,), None), mesh)
+    assert len(whole.network.per_sample) == len(records)
+    assert Method((stage,), None, views=views).name == "network (5 views)"
+    with pytest.raises(ValueError, match="need trained models"):
+        Method((), None, views=views)

@@ -149,6 +149,45 @@ def test_image_resized_once_and_normalised(tmp_path):
     np.testing.assert_allclose(frame.intrinsics, K, rtol=1e-6)
 
 
+def test_view_crop_is_the_window_resized_with_its_own_intrinsics(tmp_path):
+    lidar = lidar_points(300, 4)
+    record = write_frame(tmp_path, "a", lidar)
+    config = dataclasses.replace(CONFIG, view_crop=(0.2, 0.25, 0.9, 1.0), view_margin_deg=0.0)
+    frame = prepare_frame(record, config)
+    top, left, bottom, right = 6, 10, 27, 40  # the fractions of the 30x40 image, in pixels
+    rgb = cv2.cvtColor(cv2.imread(str(record.image_path)), cv2.COLOR_BGR2RGB)
+    expected = cv2.resize(rgb[top:bottom, left:right], (24, 16), interpolation=cv2.INTER_AREA) / 255.0
+    np.testing.assert_allclose(frame.image * IMAGENET_STD + IMAGENET_MEAN, expected, atol=1e-5)
+    # A point lands in the network image where it lands in the raw image, moved to the window's
+    # corner and scaled to the network size; the points kept are those inside the window.
+    points = camera_points(record, lidar)
+    points = points[points[:, 2] > 0]
+    raw = points[:, :2] / points[:, 2:] * np.diag(K_STORED)[:2] + K_STORED[:2, 2]
+    expected_pixels = (raw - [left, top]) * [24 / (right - left), 16 / (bottom - top)]
+    network = points[:, :2] / points[:, 2:] * np.diag(frame.intrinsics)[:2] + frame.intrinsics[:2, 2]
+    np.testing.assert_allclose(network, expected_pixels, rtol=1e-5, atol=1e-4)
+    inside = (raw[:, 0] >= left) & (raw[:, 0] < right) & (raw[:, 1] >= top) & (raw[:, 1] < bottom)
+    assert 0 < frame.num_points == np.count_nonzero(inside) < len(points)
+
+
+def test_view_crop_of_the_whole_image_changes_nothing(tmp_path):
+    record = write_frame(tmp_path, "a", lidar_points(200, 5))
+    whole, cropped = prepare_frame(record, CONFIG), prepare_frame(record, dataclasses.replace(CONFIG, view_crop=(0, 0, 1, 1)))
+    for name in ("image", "points", "point_mask", "intrinsics"):
+        np.testing.assert_array_equal(getattr(whole, name), getattr(cropped, name))
+
+
+@pytest.mark.parametrize("crop", [(0.5, 0.0, 0.5, 1.0), (0.0, 0.6, 1.0, 0.4), (-0.1, 0.0, 1.0, 1.0), (0.0, 0.0, 1.0, 1.2)])
+def test_view_crop_outside_the_image_is_refused(crop):
+    with pytest.raises(ValueError, match="view_crop"):
+        dataclasses.replace(CONFIG, view_crop=crop)
+
+
+def test_view_crop_needs_our_preparation():
+    with pytest.raises(ValueError, match="preparation='ours'"):
+        dataclasses.replace(CONFIG, view_crop=(0.0, 0.0, 0.5, 0.5), preparation="release")
+
+
 def test_distorted_image_is_undistorted_before_resizing(tmp_path):
     distortion = np.array([0.2, -0.05, 0.001, 0.002, 0.0])
     record = write_frame(tmp_path, "a", lidar_points(50, 3), distortion=distortion)

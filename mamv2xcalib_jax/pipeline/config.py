@@ -59,6 +59,10 @@ class DataConfig:
         the image flipped, the points' x negated, cx -> width - cx, the perturbation
         angles (rx, ry, rz) -> (rx, -ry, -rz)); exact, so the sample stays a true one of a mirrored
         world. 0: off. Not with preparation="release" (its depth map is rasterised on a padded canvas).
+      view_crop: (top, left, bottom, right), fractions of the (undistorted) image: the network sees
+        that window of every frame, resized to (height, width), with K shifted and scaled to it (the
+        camera frame, so the rotation to estimate, stays the same); None: the whole image. Test-time
+        crop averaging (``calibration.views``) runs the network on several such windows.
     """
 
     height: int = 256
@@ -88,6 +92,7 @@ class DataConfig:
     augment_gamma: float = 0.0
     augment_jpeg_quality: int = 0
     augment_mirror: float = 0.0
+    view_crop: tuple[float, float, float, float] | None = None
 
     def __post_init__(self):
         positive = {
@@ -119,6 +124,13 @@ class DataConfig:
         if self.augment_mirror > 0 and self.preparation == "release":
             raise ValueError("DataConfig.augment_mirror needs preparation='ours' (the release's depth map is "
                              "rasterised on a padded canvas that a mirror image does not map onto)")
+        if self.view_crop is not None:
+            top, left, bottom, right = self.view_crop
+            if not (0.0 <= top < bottom <= 1.0 and 0.0 <= left < right <= 1.0):
+                raise ValueError(f"DataConfig.view_crop must be (top, left, bottom, right) with 0 <= top < bottom <= 1 "
+                                 f"and 0 <= left < right <= 1, got {self.view_crop}")
+            if self.preparation == "release":
+                raise ValueError("DataConfig.view_crop needs preparation='ours' (the release pads whole images)")
         if not 0.0 <= self.augment_probability <= 1.0:
             raise ValueError(f"DataConfig.augment_probability must be in [0, 1], got {self.augment_probability}")
         for name in ("augment_blur", "augment_noise", "augment_brightness", "augment_contrast", "augment_gamma"):

@@ -10,6 +10,7 @@ import collections
 import dataclasses
 import threading
 import zlib
+from typing import Sequence
 
 import cv2
 import jax
@@ -105,6 +106,31 @@ def view_sine(points: np.ndarray, K: np.ndarray, height: int, width: int) -> np.
     return np.where(p[:, 2] > 0, sine, -np.inf)
 
 
+def crop_window(image_size: Sequence[int], crop: Sequence[float]) -> tuple[int, int, int, int]:
+    """The pixel window (top, left, bottom, right) of fractions ``crop`` (top, left, bottom, right) of
+    an image of ``image_size`` (height, width), rounded to whole pixels, at least one pixel each way."""
+    height, width = int(image_size[0]), int(image_size[1])
+    top, bottom = round(crop[0] * height), round(crop[2] * height)
+    left, right = round(crop[1] * width), round(crop[3] * width)
+    return top, left, max(bottom, top + 1), max(right, left + 1)
+
+
+def network_intrinsics(intrinsics: np.ndarray, image_size: Sequence[int], config: DataConfig) -> np.ndarray:
+    """K [3, 3] float32 at the network input: the raw ``intrinsics`` [3, 3] of an image of
+    ``image_size`` (height, width), shifted to ``config.view_crop``'s window if set (the principal
+    point moves by the window's corner), then scaled to (config.height, config.width)."""
+    K = np.asarray(intrinsics, np.float64).copy()
+    height0, width0 = int(image_size[0]), int(image_size[1])
+    if config.view_crop is not None:
+        top, left, bottom, right = crop_window(image_size, config.view_crop)
+        K[0, 2] -= left
+        K[1, 2] -= top
+        height0, width0 = bottom - top, right - left
+    with on_host():
+        return np.asarray(scale_intrinsics(K.astype(np.float32), config.width / width0, config.height / height0),
+                          np.float32)
+
+
 def _frame_seed(frame_id: str) -> int:
     return zlib.crc32(frame_id.encode("utf-8"))
 
@@ -124,6 +150,9 @@ def _prepare_image(record: FrameRecord, config: DataConfig) -> np.ndarray:
         except ValueError as error:
             raise data_error(str(error), record.image_path, record.frame_id) from None
     image = undistort_image(image, record.intrinsics, record.distortion)
+    if config.view_crop is not None:
+        top, left, bottom, right = crop_window(record.image_size, config.view_crop)
+        image = image[top:bottom, left:right]
     image = cv2.resize(image, (config.width, config.height), interpolation=cv2.INTER_AREA)
     return ((image.astype(np.float32) / 255.0 - IMAGENET_MEAN) / IMAGENET_STD).astype(np.float32)
 
@@ -132,14 +161,15 @@ def prepare_frame(record: FrameRecord, config: DataConfig) -> PreparedFrame:
     """Reads one frame and turns it into fixed-shape network inputs.
 
     Image: decoded as RGB; undistorted (readers.images.undistort_image, keeping K) if record.distortion has a
-    non-zero coefficient; resized once to (config.height, config.width) with cv2.INTER_AREA;
+    non-zero coefficient; cut to ``config.view_crop``'s window if set (``crop_window``); resized once
+    to (config.height, config.width) with cv2.INTER_AREA;
     ImageNet mean/std normalised. With ``config.preparation == "release"``: the release's
     preparation instead (``release.inputs.release_image``; no undistortion, as in the release).
     Points: carried into the TRUE camera frame with record.lidar_to_camera; kept if within
     [range_min, range_max] of the LiDAR, in front of the camera and inside the view widened by
     config.view_margin_deg; randomly subsampled (seeded by frame_id) to config.max_points if
     more; zero-padded to [max_points, 3] with a mask.
-    Intrinsics: K scaled to the network size (geometry.scale_intrinsics); the raw K with
+    Intrinsics: K at the network input (``network_intrinsics``: shifted to the crop, scaled); the raw K with
     ``preparation="release"``.
 
     Args: record: the frame; config: sizes and filters.
@@ -158,12 +188,7 @@ def prepare_frame(record: FrameRecord, config: DataConfig) -> PreparedFrame:
     T = record.lidar_to_camera
     camera = np.einsum("nj,ij->ni", xyz.astype(np.float64), T[:3, :3]) + T[:3, 3]
 
-    height0, width0 = record.image_size
-    with on_host():
-        K = np.asarray(
-            scale_intrinsics(record.intrinsics.astype(np.float32), config.width / width0, config.height / height0),
-            np.float32,
-        )
+    K = network_intrinsics(record.intrinsics, record.image_size, config)
     sine = view_sine(camera, K, config.height, config.width)
     in_view = int(np.count_nonzero(sine >= 0))
     if in_view == 0:
