@@ -1,15 +1,16 @@
-"""Augmentation of training samples: photometric (blur, noise, brightness, contrast, gamma, JPEG) and
-the left-right mirror.
+"""Augmentation of training samples: photometric (blur, noise, brightness, contrast, gamma, JPEG), the
+left-right mirror and the zoom.
 
 The photometric operations change only pixel values, so points, intrinsics and extrinsic stay exact.
 The mirror changes all of them together (``mirror_samples``), so a mirrored sample is an exact
-sample of the mirrored world. The photometric operations run in camera order (optics blur, sensor
+sample of the mirrored world; the zoom (``zoom_sample``) is an exact sample of a camera with a
+narrower view. The photometric operations run in camera order (optics blur, sensor
 noise, tone, compression) on the image at the network resolution; each is applied with probability
 ``DataConfig.augment_probability`` at a magnitude drawn within its bound. The T frames of a sample
 (one camera) share the drawn choices and magnitudes; noise and compression are drawn per frame.
 Everything is a function of ``augment_rng(seed, epoch, sample_id)``, like the training
 perturbations; the mirror has its own stream (``mirror_drawn``), so turning it on leaves the
-photometric draws as they were.
+photometric draws as they were, and so has the zoom.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ from mamv2xcalib_jax.geometry import mirrored_intrinsics
 from mamv2xcalib_jax.pipeline.config import DataConfig
 from mamv2xcalib_jax.pipeline.samples import IMAGENET_MEAN, IMAGENET_STD
 
-_AUGMENT_STREAM, _MIRROR_STREAM = 4, 5  # beside the loader's permutation (2) and grouping (3) streams
+_AUGMENT_STREAM, _MIRROR_STREAM, _ZOOM_STREAM = 4, 5, 6  # beside the loader's permutation (2) and grouping (3) streams
 JPEG_QUALITY_MAX = 95
 # S R S for S = diag(-1, 1, 1) and R = Rz(rz) Ry(ry) Rx(rx) is Rz(-rz) Ry(-ry) Rx(rx)
 MIRRORED_ANGLE_SIGNS = np.array([1.0, -1.0, -1.0], np.float32)
@@ -118,6 +119,49 @@ def mirror_samples(image: np.ndarray, points: np.ndarray, intrinsics: np.ndarray
     intrinsics = intrinsics.copy()
     intrinsics[rows] = mirrored
     return image, points, intrinsics, angles_deg
+
+
+def zoom_drawn(config: DataConfig, seed: int, epoch: int, sample_id: int) -> tuple[float, float, float] | None:
+    """The zoom window of training sample ``sample_id`` of ``epoch``: (top, left, side) in fractions
+    of the network image, the side uniform in [config.augment_zoom_min, 1] and the window uniform
+    inside the image; None (probability 1 - ``config.augment_zoom``): not zoomed."""
+    if config.augment_zoom <= 0:
+        return None
+    rng = np.random.default_rng([seed, _ZOOM_STREAM, epoch, sample_id])
+    if rng.uniform() >= config.augment_zoom:
+        return None
+    side = rng.uniform(config.augment_zoom_min, 1.0)
+    return float(rng.uniform(0.0, 1.0 - side)), float(rng.uniform(0.0, 1.0 - side)), float(side)
+
+
+def zoom_sample(images: Sequence[np.ndarray], intrinsics: Sequence[np.ndarray],
+                window: tuple[float, float, float]) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """One sample's frames seen through a camera that images only ``window`` of the view.
+
+    The window (top, left, side), fractions of the [H, W] image, is magnified to the whole image
+    (bilinear): a pixel coordinate (u, v) (pixel-area convention) maps to ((u - left W) / side,
+    (v - top H) / side), and K maps alike (fx, fy / side; the principal point moved and scaled), so
+    every point lands in the new image where its content moved to. The camera frame, the points and
+    the perturbation are unchanged.
+
+    Args: images: T arrays [H, W, 3] float32; intrinsics: T arrays [3, 3] at that resolution;
+      window: from ``zoom_drawn``.
+    Returns: (T images [H, W, 3] float32, T intrinsics [3, 3] float32).
+    """
+    top, left, side = window
+    out_images, out_intrinsics = [], []
+    for image, K in zip(images, intrinsics):
+        height, width = image.shape[:2]
+        x0, y0, scale = left * width, top * height, 1.0 / side
+        # cv2 maps pixel indices (centres at integers): index' = scale (index + 0.5 - x0) - 0.5.
+        affine = np.array([[scale, 0.0, scale * (0.5 - x0) - 0.5], [0.0, scale, scale * (0.5 - y0) - 0.5]])
+        out_images.append(cv2.warpAffine(image, affine, (width, height), flags=cv2.INTER_LINEAR,
+                                         borderMode=cv2.BORDER_REPLICATE))
+        zoomed = np.asarray(K, np.float64).copy()
+        zoomed[0, :] = scale * (zoomed[0, :] - x0 * zoomed[2, :])
+        zoomed[1, :] = scale * (zoomed[1, :] - y0 * zoomed[2, :])
+        out_intrinsics.append(zoomed.astype(np.float32))
+    return out_images, out_intrinsics
 
 
 def _jpeg(rgb: np.ndarray, quality: int) -> np.ndarray:

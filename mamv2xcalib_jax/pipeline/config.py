@@ -59,6 +59,10 @@ class DataConfig:
         the image flipped, the points' x negated, cx -> width - cx, the perturbation
         angles (rx, ry, rz) -> (rx, -ry, -rz)); exact, so the sample stays a true one of a mirrored
         world. 0: off. Not with preparation="release" (its depth map is rasterised on a padded canvas).
+      augment_zoom: probability that a training sample is seen through a narrower camera
+        (pipeline.augment.zoom_sample: a window of the network image, side uniform in
+        [augment_zoom_min, 1] of the image's, placed uniformly, magnified to the whole image, K
+        scaled and shifted alike; exact up to the image's interpolation). 0: off.
       view_crop: (top, left, bottom, right), fractions of the (undistorted) image: the network sees
         that window of every frame, resized to (height, width), with K shifted and scaled to it (the
         camera frame, so the rotation to estimate, stays the same); None: the whole image. Test-time
@@ -92,6 +96,8 @@ class DataConfig:
     augment_gamma: float = 0.0
     augment_jpeg_quality: int = 0
     augment_mirror: float = 0.0
+    augment_zoom: float = 0.0
+    augment_zoom_min: float = 0.7
     view_crop: tuple[float, float, float, float] | None = None
 
     def __post_init__(self):
@@ -124,6 +130,12 @@ class DataConfig:
         if self.augment_mirror > 0 and self.preparation == "release":
             raise ValueError("DataConfig.augment_mirror needs preparation='ours' (the release's depth map is "
                              "rasterised on a padded canvas that a mirror image does not map onto)")
+        if not 0.0 <= self.augment_zoom <= 1.0 or not 0.0 < self.augment_zoom_min <= 1.0:
+            raise ValueError(f"DataConfig.augment_zoom must be in [0, 1] and augment_zoom_min in (0, 1], got "
+                             f"{self.augment_zoom} and {self.augment_zoom_min}")
+        if self.augment_zoom > 0 and self.preparation == "release":
+            raise ValueError("DataConfig.augment_zoom needs preparation='ours' (the release's depth map is "
+                             "rasterised on a padded canvas)")
         if self.view_crop is not None:
             top, left, bottom, right = self.view_crop
             if not (0.0 <= top < bottom <= 1.0 and 0.0 <= left < right <= 1.0):

@@ -16,7 +16,8 @@ sample_mask is 0 for the padding of the last val/test batch (sample_id -1) and f
 skipped frame (sample_id kept; the skip is in PipelineStats). The depth map is made on device with
 geometry.projection.perturbed_depth. Training images get the photometric augmentation of the
 config's augment_* fields (pipeline.augment; off by default), drawn from (seed, epoch, sample); with
-augment_mirror, a drawn share of training samples is the exact mirror image of the sample.
+augment_mirror, a drawn share of training samples is the exact mirror image of the sample; with
+augment_zoom, a drawn share is seen through a narrower camera (a window magnified, K alike).
 """
 
 from __future__ import annotations
@@ -37,7 +38,7 @@ import numpy as np
 from tqdm import tqdm
 
 from mamv2xcalib_jax.pipeline.augment import (augment_images, augment_rng, augmentation_enabled, mirror_drawn,
-                                              mirror_samples)
+                                              mirror_samples, zoom_drawn, zoom_sample)
 from mamv2xcalib_jax.pipeline.config import DataConfig
 from mamv2xcalib_jax.pipeline.perturbations import eval_angles, largest_rotation_deg, rotation_and_target, training_angles
 from mamv2xcalib_jax.pipeline.samples import BAD_FILE, FrameSkipped, PipelineStats, PreparedFrame, on_host, prepare_frame
@@ -348,12 +349,16 @@ class BatchLoader:
             if slot.epoch is not None and augmentation_enabled(c):
                 images = augment_images(images, c, augment_rng(self.seed, slot.epoch, slot.sample_id))
             mirrored[b] = slot.epoch is not None and mirror_drawn(c, self.seed, slot.epoch, slot.sample_id)
+            frame_intrinsics = [frame.intrinsics for frame in frames]
+            window = zoom_drawn(c, self.seed, slot.epoch, slot.sample_id) if slot.epoch is not None else None
+            if window is not None:
+                images, frame_intrinsics = zoom_sample(images, frame_intrinsics, window)
             for t, frame in enumerate(frames):
                 at = (b, t) if c.frames > 1 else (b,)
                 image[at] = images[t]
                 points[at] = frame.points
                 point_mask[at] = frame.point_mask
-                intrinsics[at] = frame.intrinsics
+                intrinsics[at] = frame_intrinsics[t]
                 image_size[at] = frame.image_size
         if masked:
             self.stats.record_masked(masked)
