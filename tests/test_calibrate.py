@@ -9,7 +9,6 @@ import numpy as np
 
 from conftest import TINY_MODEL
 from mamv2xcalib_jax.calibration.network_estimate import average_rotation, calibrate
-from mamv2xcalib_jax.calibration.views import VIEW_SETS
 from mamv2xcalib_jax.devices import data_mesh
 from mamv2xcalib_jax.experiment import experiment_preset
 from mamv2xcalib_jax.geometry import euler_xyz_to_matrix, matrix_to_quaternion, rotation_angle
@@ -76,30 +75,23 @@ class PrincipalPointProbe(nn.Module):
         return _Output(quaternions=q[None])
 
 
-def test_every_view_of_every_frame_is_averaged_with_its_own_intrinsics(tiny_benchmark):
-    import pytest
-
+def test_the_network_sees_the_configured_crop_window_with_its_intrinsics(tiny_benchmark):
     from mamv2xcalib_jax.calibration.camera import Method, calibrate_camera, load_camera
     from mamv2xcalib_jax.pipeline.samples import network_intrinsics
 
-    config = experiment_preset("cpu", 1, TINY_MODEL)
-    records = [r for r in load_frames(tiny_benchmark, "test")][:3]
-    views = VIEW_SETS["corners"]
-    stage = CascadeStage("probe", PrincipalPointProbe(), {}, config)
+    base = experiment_preset("cpu", 1, TINY_MODEL)
+    records = load_frames(tiny_benchmark, "test")[:3]
     mesh = data_mesh(jax.devices()[:1])
-    method = Method((stage,), None, views=views)
-    data = load_camera("cam", records, config, method, mesh)
-    result = calibrate_camera(data, method, mesh)
-    assert len(result.network.per_sample) == len(records) * len(views)
-    # The answer is the mean of one y-rotation per (view, frame) at that view's own principal point.
-    angles = [2 * 0.002 * (network_intrinsics(r.intrinsics, r.image_size, dataclasses.replace(config.data, view_crop=v))[0, 2]
-                           - config.data.width / 2) for v in views for r in records]
-    assert np.ptp(angles) > np.deg2rad(1.0)  # the views differ
-    expected = average_rotation(np.asarray(euler_xyz_to_matrix(jnp.stack([0 * jnp.asarray(angles), jnp.asarray(angles),
-                                                                          0 * jnp.asarray(angles)], -1))))
-    np.testing.assert_allclose(result.correction, expected, atol=1e-5)
-    whole = calibrate_camera(load_camera("cam", records, config, Method((stage,), None), mesh), Method((stage,), None), mesh)
-    assert len(whole.network.per_sample) == len(records)
-    assert Method((stage,), None, views=views).name == "network (5 views)"
-    with pytest.raises(ValueError, match="need trained models"):
-        Method((), None, views=views)
+    answers = {}
+    for crop in (None, (0.0, 0.3, 1.0, 1.0)):
+        config = dataclasses.replace(base, data=dataclasses.replace(base.data, view_crop=crop))
+        method = Method((CascadeStage("probe", PrincipalPointProbe(), {}, config),), None)
+        result = calibrate_camera(load_camera("cam", records, config, method, mesh), method, mesh)
+        # The mean of one y-rotation per frame, each at the principal point of the crop's K.
+        angles = jnp.asarray([2 * 0.002 * (network_intrinsics(r.intrinsics, r.image_size, config.data)[0, 2]
+                                           - config.data.width / 2) for r in records], jnp.float32)
+        zero = jnp.zeros_like(angles)
+        expected = average_rotation(np.asarray(euler_xyz_to_matrix(jnp.stack([zero, angles, zero], -1))))
+        np.testing.assert_allclose(result.correction, expected, atol=1e-5)
+        answers[crop] = result.correction
+    assert float(rotation_angle(jnp.asarray(answers[None].T @ answers[(0.0, 0.3, 1.0, 1.0)], jnp.float32))) > np.deg2rad(1.0)

@@ -60,21 +60,15 @@ class Method:
     runs this many times, each from the previous pass's estimate (the network's answer is the
     last); with the refinement, each pass's estimate is a start of its own. ``alignment_gate``
     (a cascade without the refinement): the network's answer is kept only if its alignment score
-    beats the start's (module docstring). ``views``: the crop windows the network runs on
-    (``calibration.views``; None is the whole image), every view's estimate of every frame averaged."""
+    beats the start's (module docstring)."""
 
     stages: tuple[CascadeStage, ...] = ()
     refine: RefineConfig | None = None
     refine_start: str = "both"
     network_passes: int = 1
     alignment_gate: bool = False
-    views: tuple[tuple[float, float, float, float] | None, ...] = (None,)
 
     def __post_init__(self) -> None:
-        if not self.views:
-            raise ValueError("a calibration needs at least one view (None: the whole image)")
-        if len(self.views) > 1 and not self.stages:
-            raise ValueError("views are crop windows the network runs on: they need trained models (--models)")
         if not self.stages and self.refine is None:
             raise ValueError("a calibration needs trained models (--models), the refinement (not --no-refine), or both")
         if self.refine_start not in REFINE_STARTS:
@@ -95,8 +89,7 @@ class Method:
         parts = ((["network"] if self.stages else []) + (["alignment gate"] if self.alignment_gate else [])
                  + (["refine"] if self.refine is not None else []))
         mirrored = any(isinstance(stage, CascadeStage) and stage.mirror for stage in self.stages)
-        averaged = (["mirror-averaged"] if mirrored else []) + ([f"{len(self.views)} views"] if len(self.views) > 1 else [])
-        return "+".join(parts) + (f" ({', '.join(averaged)})" if averaged else "")
+        return "+".join(parts) + (" (mirror-averaged)" if mirrored else "")
 
 
 @dataclasses.dataclass
@@ -186,15 +179,14 @@ def _with_batches(name: str, usable: list[FrameRecord], frames: list[CameraFrame
                   progress: bool = False) -> CameraData:
     """The CameraData of ``usable`` records (and their refinement ``frames``) with the cascade's batches."""
     batches = []
-    for view in method.views if method.stages and usable else ():
+    if method.stages and usable:
         # Calibration uses every frame it is given: no distance bound, no stored perturbations.
-        data = dataclasses.replace(config.data, eval_max_distance=None, skip_bad_files=not strict, view_crop=view)
+        data = dataclasses.replace(config.data, eval_max_distance=None, skip_bad_files=not strict)
         loader = BatchLoader(usable, data, "test", 0, config.train.max_deg, pad_to_multiple=mesh.devices.size,
                              progress=progress)
         with contextlib.closing(loader):
-            batches += list(loader)
-        where = "" if view is None else f" (view {view})"
-        skipped += [(frame, reason + where) for frame, reason in loader.stats.skipped.items()]
+            batches = list(loader)
+        skipped += list(loader.stats.skipped.items())
     if not usable or (method.stages and not batches):
         raise DataError(f"camera {name}: no usable frame ({len(skipped)} skipped: {skipped[:3]})")
     return CameraData(name, usable, batches, frames, skipped)

@@ -15,7 +15,6 @@ import logging
 import sys
 from pathlib import Path
 
-from mamv2xcalib_jax.calibration.views import VIEW_SETS
 from mamv2xcalib_jax.commands.common import add_common_arguments, config_from_args, configure_logging
 
 HELP = "estimate the rotation drift of the cameras in a data folder and write corrected extrinsics"
@@ -39,9 +38,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--mirror-average", action=argparse.BooleanOptionalAction, default=True,
                         help="run each network also on the left-right mirrored frame and average the two estimates "
                              "(default; --no-mirror-average: the network on the frame alone)")
-    parser.add_argument("--views", default="whole", choices=sorted(VIEW_SETS),
-                        help="crop windows each network also runs on, their estimates averaged with the frames' "
-                             "(calibration.views: corners = the whole image and its four 80 %% corners; default: whole)")
     parser.add_argument("--alignment-gate", action="store_true",
                         help="with --models (turns the refinement off): keep the network's answer only if it aligns "
                              "image and LiDAR edges better than the start extrinsic (the refinement's alignment "
@@ -124,7 +120,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         refine = override(RefineConfig(), args.refine_set) if refinement_wanted(args) else None
         passes = args.network_passes if args.network_passes is not None else (2 if refine is not None else 1)
-        method = Method(stages, refine, args.refine_start, passes, args.alignment_gate, VIEW_SETS[args.views])
+        method = Method(stages, refine, args.refine_start, passes, args.alignment_gate)
     except ValueError as error:
         raise SystemExit(str(error)) from None
     out_dir = args.out or args.run_dir / "calibration"

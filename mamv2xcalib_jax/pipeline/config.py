@@ -65,8 +65,9 @@ class DataConfig:
         scaled and shifted alike; exact up to the image's interpolation). 0: off.
       view_crop: (top, left, bottom, right), fractions of the (undistorted) image: the network sees
         that window of every frame, resized to (height, width), with K shifted and scaled to it (the
-        camera frame, so the rotation to estimate, stays the same); None: the whole image. Test-time
-        crop averaging (``calibration.views``) runs the network on several such windows.
+        camera frame, so the rotation to estimate, stays the same); None: the whole image. E.g. to keep
+        a vehicle's hood or a burnt-in overlay out of the network's view (RESULTS.md, Round 18: averaging
+        the network's estimates over several windows did not help).
     """
 
     height: int = 256

@@ -1,19 +1,22 @@
 """The network alone on the real frames with test-time view averaging: the self-test of
-`calibrate --no-refine` (the same seeded trials) for several sets of crop windows.
+`calibrate --no-refine` (the same seeded trials) for several sets of crop windows (``view_sets``):
+every view of the frame through the network (mirror-averaged), all the estimates averaged.
 
     .venv/bin/python experiments/measurements/round18/views_self_test.py --run-dir runs/r18 --max-deg 20 --trials 30 \
         --out experiments/measurements/round18/views_r18_20.json
 """
 
 import argparse
+import dataclasses
 import json
 from pathlib import Path
 
 import numpy as np
 
-from mamv2xcalib_jax.calibration.camera import Method, calibrate_camera, load_camera
+from view_sets import VIEW_SETS
+
+from mamv2xcalib_jax.calibration.camera import CameraData, Method, calibrate_camera, load_camera
 from mamv2xcalib_jax.calibration.self_test import run_self_test
-from mamv2xcalib_jax.calibration.views import VIEW_SETS
 from mamv2xcalib_jax.devices import data_mesh
 from mamv2xcalib_jax.experiment import experiment_preset
 from mamv2xcalib_jax.inference import restore_stage
@@ -34,11 +37,15 @@ stage = restore_stage(args.run_dir / "stage1_20deg", experiment_preset("cpu", 1,
 frames = load_frames(args.data)
 results = {}
 for name in args.sets:
-    method = Method((stage,), None, network_passes=args.passes, views=VIEW_SETS[name])
+    method = Method((stage,), None, network_passes=args.passes)
     per_camera = {}
     for camera in sorted({record.camera_name for record in frames}):
         records = [record for record in frames if record.camera_name == camera]
-        data = load_camera(camera, records, stage.config, method, mesh)
+        batches = []
+        for view in VIEW_SETS[name]:
+            config = dataclasses.replace(stage.config, data=dataclasses.replace(stage.config.data, view_crop=view))
+            batches += load_camera(camera, records, config, method, mesh).batches
+        data = CameraData(camera, records, batches, [], [])
         test = run_self_test(lambda start: (lambda r: (r.correction, r.seconds))(calibrate_camera(data, method, mesh, start)),
                              args.max_deg, args.trials)
         per_camera[camera] = {"errors_deg": test.errors_deg.tolist(), "initial_deg": test.initial_errors_deg.tolist(),

@@ -1,4 +1,4 @@
-"""The network on a synthetic split with test-time view averaging (``calibration.views``): every
+"""The network on a synthetic split with test-time view averaging (``view_sets``): every
 view of every sample through the model, the views' corrections averaged per sample (the same
 stored perturbations as `make eval`).
 
@@ -13,9 +13,9 @@ import json
 from pathlib import Path
 
 import numpy as np
+from view_sets import VIEW_SETS
 
 from mamv2xcalib_jax.calibration.self_test import error_summary, rotation_angle_deg
-from mamv2xcalib_jax.calibration.views import VIEW_SETS
 from mamv2xcalib_jax.datasets import load_split_frames
 from mamv2xcalib_jax.devices import data_mesh
 from mamv2xcalib_jax.experiment import experiment_preset
