@@ -15,6 +15,7 @@ from mamv2xcalib_jax.geometry.projection import (
     project_points,
     rotation_homography,
     mirrored_intrinsics,
+    cropped_intrinsics,
     scale_intrinsics,
 )
 from mamv2xcalib_jax.geometry.rotations import (
@@ -83,6 +84,7 @@ __all__ = [
     "safe_norm",
     "sample_rotation_perturbation",
     "mirrored_intrinsics",
+    "cropped_intrinsics",
     "scale_intrinsics",
     "solve_attitude_profile",
     "top_eigenvector",

@@ -38,6 +38,14 @@ def scale_intrinsics(K: jax.Array, scale_x: float, scale_y: float) -> jax.Array:
     return K * scale
 
 
+def cropped_intrinsics(K: jax.Array, left: float, top: float) -> jax.Array:
+    """Intrinsics of the same camera for the window of its image whose top-left corner is at pixel
+    (left, top): u -> u - left, v -> v - top, so the principal point moves by the corner.
+    K: [..., 3, 3] -> [..., 3, 3]."""
+    shift = jnp.array([[1.0, 0.0, -left], [0.0, 1.0, -top], [0.0, 0.0, 1.0]], K.dtype)
+    return shift @ K
+
+
 def in_view(points_cam: jax.Array, K: jax.Array, height: int, width: int, valid: jax.Array | None = None) -> jax.Array:
     """Mask of points in front of the camera that land inside a height x width image.
 

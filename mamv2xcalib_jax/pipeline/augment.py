@@ -21,9 +21,9 @@ import cv2
 import jax.numpy as jnp
 import numpy as np
 
-from mamv2xcalib_jax.geometry import mirrored_intrinsics
+from mamv2xcalib_jax.geometry import cropped_intrinsics, mirrored_intrinsics, scale_intrinsics
 from mamv2xcalib_jax.pipeline.config import DataConfig
-from mamv2xcalib_jax.pipeline.samples import IMAGENET_MEAN, IMAGENET_STD
+from mamv2xcalib_jax.pipeline.samples import IMAGENET_MEAN, IMAGENET_STD, on_host
 
 _AUGMENT_STREAM, _MIRROR_STREAM, _ZOOM_STREAM = 4, 5, 6  # beside the loader's permutation (2) and grouping (3) streams
 JPEG_QUALITY_MAX = 95
@@ -157,10 +157,9 @@ def zoom_sample(images: Sequence[np.ndarray], intrinsics: Sequence[np.ndarray],
         affine = np.array([[scale, 0.0, scale * (0.5 - x0) - 0.5], [0.0, scale, scale * (0.5 - y0) - 0.5]])
         out_images.append(cv2.warpAffine(image, affine, (width, height), flags=cv2.INTER_LINEAR,
                                          borderMode=cv2.BORDER_REPLICATE))
-        zoomed = np.asarray(K, np.float64).copy()
-        zoomed[0, :] = scale * (zoomed[0, :] - x0 * zoomed[2, :])
-        zoomed[1, :] = scale * (zoomed[1, :] - y0 * zoomed[2, :])
-        out_intrinsics.append(zoomed.astype(np.float32))
+        with on_host():
+            zoomed = scale_intrinsics(cropped_intrinsics(jnp.asarray(K, jnp.float32), x0, y0), scale, scale)
+        out_intrinsics.append(np.asarray(zoomed, np.float32))
     return out_images, out_intrinsics
 
 

@@ -14,9 +14,10 @@ from typing import Sequence
 
 import cv2
 import jax
+import jax.numpy as jnp
 import numpy as np
 
-from mamv2xcalib_jax.geometry import scale_intrinsics
+from mamv2xcalib_jax.geometry import cropped_intrinsics, scale_intrinsics
 from mamv2xcalib_jax.pipeline.config import DataConfig
 from mamv2xcalib_jax.readers.images import read_image, undistort_image
 from mamv2xcalib_jax.readers.pointcloud import filter_range, read_point_cloud_with_count
@@ -119,16 +120,14 @@ def network_intrinsics(intrinsics: np.ndarray, image_size: Sequence[int], config
     """K [3, 3] float32 at the network input: the raw ``intrinsics`` [3, 3] of an image of
     ``image_size`` (height, width), shifted to ``config.view_crop``'s window if set (the principal
     point moves by the window's corner), then scaled to (config.height, config.width)."""
-    K = np.asarray(intrinsics, np.float64).copy()
     height0, width0 = int(image_size[0]), int(image_size[1])
-    if config.view_crop is not None:
-        top, left, bottom, right = crop_window(image_size, config.view_crop)
-        K[0, 2] -= left
-        K[1, 2] -= top
-        height0, width0 = bottom - top, right - left
     with on_host():
-        return np.asarray(scale_intrinsics(K.astype(np.float32), config.width / width0, config.height / height0),
-                          np.float32)
+        K = jnp.asarray(intrinsics, jnp.float32)
+        if config.view_crop is not None:
+            top, left, bottom, right = crop_window(image_size, config.view_crop)
+            K = cropped_intrinsics(K, left, top)
+            height0, width0 = bottom - top, right - left
+        return np.asarray(scale_intrinsics(K, config.width / width0, config.height / height0), np.float32)
 
 
 def _frame_seed(frame_id: str) -> int:
