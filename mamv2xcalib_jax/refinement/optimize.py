@@ -175,6 +175,33 @@ def _best_and_runner_up(rotvecs: np.ndarray, scores: np.ndarray, targets: Camera
     return best, float(scores[distinct].max()) if np.any(distinct) else float("nan")
 
 
+def search_starts(targets: CameraTargets, config: RefineConfig = RefineConfig(),
+                  focal: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The coarse search of ``refine_targets`` (step 1 of the module docstring): the grid [G, 3] it
+    scores and the rotation vectors [K, 3] it keeps for the ascent, the zero correction first
+    (radians, float32). No search (``config.search_deg`` 0): both are the zero correction alone.
+    ``focal``: pixels, for the roll step (default: the first frame's fx)."""
+    edges = targets.edges
+    focal = float(np.asarray(edges.intrinsics[0], np.float64)[0, 0]) if focal is None else focal
+    height, width = targets.image_size
+    step = targets.sigmas[0]
+    search = np.deg2rad(config.search_deg)
+    if search <= 0:
+        grid = np.zeros((1, 3), np.float32)
+        return grid, grid
+    roll_step = step * max(1.0, focal / (0.5 * float(np.hypot(height, width))))
+    grid = search_grid(search, step, roll_step)
+    leading = slice(0, config.search_points)
+    subset = EdgePoints(edges.points[:, leading], edges.normals[:, leading], edges.spans[:, leading],
+                        edges.weights[:, leading], edges.intrinsics)
+    scores = np.asarray(score_candidates(jnp.asarray(grid), subset, targets.maps[0], targets.map_scales[0], config.batch))
+    separation = 1.5 * np.array([step, step, roll_step])
+    # The start (where the network or the user puts the answer) is always refined, whatever
+    # its coarse score: the best grid points may all lie in one wrong basin.
+    zero = int(np.flatnonzero(~grid.any(axis=1))[0])
+    return grid, grid[_distinct_best(grid, scores, config.keep, separation, first=zero)]
+
+
 def refine_targets(targets: CameraTargets, config: RefineConfig = RefineConfig(),
                    focal: float | None = None) -> SearchOutcome:
     """Search and refine on prepared targets (see the module docstring).
@@ -184,31 +211,11 @@ def refine_targets(targets: CameraTargets, config: RefineConfig = RefineConfig()
     Returns: SearchOutcome.
     """
     edges = targets.edges
-    K = np.asarray(edges.intrinsics[0], np.float64)
-    focal = float(K[0, 0]) if focal is None else focal
-    height, width = targets.image_size
-    half_diagonal = 0.5 * float(np.hypot(height, width))
-    step = targets.sigmas[0]
-    search = np.deg2rad(config.search_deg)
-    if search > 0:
-        roll_step = step * max(1.0, focal / half_diagonal)
-        grid = search_grid(search, step, roll_step)
-        leading = slice(0, config.search_points)
-        subset = EdgePoints(edges.points[:, leading], edges.normals[:, leading], edges.spans[:, leading],
-                            edges.weights[:, leading], edges.intrinsics)
-        scores = np.asarray(score_candidates(jnp.asarray(grid), subset, targets.maps[0], targets.map_scales[0], config.batch))
-        separation = 1.5 * np.array([step, step, roll_step])
-        # The start (where the network or the user puts the answer) is always refined, whatever
-        # its coarse score: the best grid points may all lie in one wrong basin.
-        zero = int(np.flatnonzero(~grid.any(axis=1))[0])
-        starts = grid[_distinct_best(grid, scores, config.keep, separation, first=zero)]
-    else:
-        grid = np.zeros((1, 3), np.float32)
-        starts = grid
+    grid, starts = search_starts(targets, config, focal)
     rotvecs = jnp.asarray(starts)
     # The answer stays in the box the caller vouched for (a coarse step beyond it): far outside,
     # other parts of the scene come into view and may align by chance.
-    bound = float(search + step)
+    bound = float(np.deg2rad(config.search_deg) + targets.sigmas[0])
     for s, sigma in enumerate(targets.sigmas):
         rotvecs = ascend(rotvecs, edges, targets.maps[s], targets.map_scales[s],
                          float(config.learning_rate * sigma), bound, config.steps)

@@ -32,24 +32,13 @@ for camera in sorted({r.camera_name for r in records}):
         at = [f._replace(lidar_to_camera=corrected_extrinsic(start, f.lidar_to_camera)) for f in frames]
         targets = optimize._targets(at, config, scene)
         edges = targets.edges
-        K = np.asarray(edges.intrinsics[0], np.float64)
-        height, width = targets.image_size
-        step = targets.sigmas[0]
-        search = np.deg2rad(config.search_deg)
-        roll_step = step * max(1.0, float(K[0, 0]) / (0.5 * float(np.hypot(height, width))))
-        grid = optimize.search_grid(search, step, roll_step)
-        leading = slice(0, config.search_points)
-        subset = optimize.EdgePoints(edges.points[:, leading], edges.normals[:, leading], edges.spans[:, leading],
-                                     edges.weights[:, leading], edges.intrinsics)
-        scores = np.asarray(optimize.score_candidates(jnp.asarray(grid), subset, targets.maps[0], targets.map_scales[0],
-                                                      config.batch))
-        zero = int(np.flatnonzero(~grid.any(axis=1))[0])
-        rotvecs = jnp.asarray(grid[optimize._distinct_best(grid, scores, config.keep,
-                                                           1.5 * np.array([step, step, roll_step]), first=zero)])
+        _, starts = optimize.search_starts(targets, config)
+        rotvecs = jnp.asarray(starts)
+        bound = float(np.deg2rad(config.search_deg) + targets.sigmas[0])
         line, clusters_by_scale = [], []
         for s, sigma in enumerate(targets.sigmas):
             rotvecs = optimize.ascend(rotvecs, edges, targets.maps[s], targets.map_scales[s],
-                                      float(config.learning_rate * sigma), float(search + step), config.steps)
+                                      float(config.learning_rate * sigma), bound, config.steps)
             w = np.asarray(rotvecs, np.float64)
             at_scale = np.asarray(optimize.score_candidates(rotvecs, edges, targets.maps[s], targets.map_scales[s], config.batch))
             order = np.argsort(-at_scale)
