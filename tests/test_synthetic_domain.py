@@ -322,6 +322,33 @@ def test_vehicle_lidar_height():
         assert 1.8 <= scene.lidar_to_novatel[2, 3] <= 1.9 and scene.lidar_rig_to_map is None
 
 
+def test_vehicle_lidar_forward_moves_only_the_lidar_along_the_vehicle():
+    """The LiDAR's position ahead of the vehicle reference is drawn in the range; its height and
+    orientation, the camera and every other draw stay as without the field; roadside LiDARs stay."""
+    base = DomainConfig(cameras=CAMERA_MODELS, vehicle_camera_fraction=0.5, lidars=LIDAR_MODELS, roadside_lidar_fraction=0.3,
+                        vehicle_lidar_height=(1.4, 1.9))
+    moved = dataclasses.replace(base, vehicle_lidar_forward=(1.9, 2.1))
+    kinds = set()
+    for s in range(8):
+        config = dataclasses.replace(V1_TINY, scenes=8, domain=base)
+        plain, scene = writer.benchmark_scene(config, s), writer.benchmark_scene(dataclasses.replace(config, domain=moved), s)
+        np.testing.assert_array_equal(sc.camera_pose(scene, 0.1), sc.camera_pose(plain, 0.1))
+        np.testing.assert_array_equal(scene.intrinsics, plain.intrinsics)
+        np.testing.assert_array_equal(scene.sun, plain.sun)
+        roadside = scene.lidar_rig_to_map is not None
+        kinds.add(roadside)
+        if roadside:
+            np.testing.assert_array_equal(scene.lidar_to_novatel, plain.lidar_to_novatel)
+            continue
+        assert 1.9 <= scene.lidar_to_novatel[0, 3] <= 2.1 and 1.0 <= plain.lidar_to_novatel[0, 3] <= 1.2
+        keep = np.ones((4, 4), bool)
+        keep[0, 3] = False
+        np.testing.assert_array_equal(scene.lidar_to_novatel[keep], plain.lidar_to_novatel[keep])
+    assert kinds == {True, False}
+    with pytest.raises(ValueError, match="vehicle_lidar_forward"):
+        DomainConfig(vehicle_lidar_forward=(2.0, 1.0))
+
+
 # LiDARs.
 @pytest.mark.parametrize("model", LIDAR_MODELS, ids=lambda m: f"{m.beams}beams_{m.elevation_min_deg:g}_{m.elevation_max_deg:g}")
 def test_lidar_beams_show_in_the_elevation_histogram(day_scene, model):

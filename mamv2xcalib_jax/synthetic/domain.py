@@ -84,7 +84,8 @@ class DomainConfig:
       roadside_lidar_fraction: share of scenes whose LiDAR is on the roadside pole
       (roadside_lidar_height above the pavement, tilted down by roadside_lidar_tilt_deg) instead
       of on the ego vehicle (vehicle_lidar_height above the vehicle's reference, which is 0.35 m
-      above the ground; v1: 1.55 m).
+      above the ground; v1: 1.55 m; vehicle_lidar_forward: ahead of the reference, None keeping
+      the scene's 1.0-1.2 m, about 1.2 m behind a roof camera).
     Light: sun_elevation_deg: the day sun (v1 25-65 deg); dusk_fraction: low warm sun (2-10 deg),
       dim sky; overcast_fraction: weak sun, bright grey sky, soft shadows; sun_glare: strength of
       the veiling glare around a visible sun (0: none); exposure (log): gain of the camera.
@@ -116,6 +117,7 @@ class DomainConfig:
     roadside_lidar_height: tuple[float, float] = (4.0, 7.0)
     roadside_lidar_tilt_deg: tuple[float, float] = (0.0, 12.0)
     vehicle_lidar_height: tuple[float, float] = (1.55, 1.55)
+    vehicle_lidar_forward: tuple[float, float] | None = None
     sun_elevation_deg: tuple[float, float] = (25.0, 65.0)
     dusk_fraction: float = 0.0
     overcast_fraction: float = 0.0
@@ -270,6 +272,8 @@ def randomise_scene(scene: sc.Scene, domain: DomainConfig, pixels: int, seed: np
     if rig_rng.uniform() < domain.roadside_lidar_fraction:
         changes["lidar_rig_to_map"] = scene.virtuallidar_to_map
         lidar_to_novatel = roadside_lidar_mount(domain, rig_rng)
+    elif domain.vehicle_lidar_forward is not None:  # drawn last from its stream: the other rig draws stay as they were
+        lidar_to_novatel[0, 3] = rig_rng.uniform(*domain.vehicle_lidar_forward)
     changes["lidar_to_novatel"] = lidar_to_novatel
     conditions, changes["sun"] = _light(scene, domain, light_rng)
     conditions = _weather(conditions, scene.night, domain, weather_rng)
