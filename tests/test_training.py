@@ -41,6 +41,7 @@ def leaves_equal(a, b) -> bool:
 @pytest.mark.parametrize("stage", [1, 2])
 def test_train_steps_change_parameters_and_lower_the_loss(tiny_benchmark, stage):
     config = tiny_config(stage)
+    assert config.model.rotation_head == "regress+solver" and config.train.flow_weight > 0  # the cpu preset's recipe
     batch = fixed_batch(tiny_benchmark, config)
     model = build_model(config.model, stage)
     variables = init_variables(config.model, stage, jax.random.PRNGKey(0))
@@ -54,6 +55,7 @@ def test_train_steps_change_parameters_and_lower_the_loss(tiny_benchmark, stage)
     for _ in range(6):
         state, measurements = step(state, batch)
         assert bool(measurements["finite"])
+        assert np.isfinite(float(measurements["flow_error"])) and float(measurements["flow_error"]) > 0
         losses.append(float(measurements["loss"]))
     assert losses[-1] < losses[0], losses
     assert not leaves_equal(state.trainable, initial.trainable)

@@ -46,7 +46,8 @@ def test_target_flow_is_where_the_perturbation_moves_the_projected_points(tiny_b
     assert np.median(errors) < 0.15 * np.median(lengths), (np.median(errors), np.median(lengths))
 
 
-@pytest.mark.parametrize("head,stage", [("regress", 1), ("solver", 1), ("regress+solver", 1), ("solver", 2)])
+# The cpu preset's own head (regress+solver, flow loss on) trains at both stages in test_training.py.
+@pytest.mark.parametrize("head,stage", [("regress", 1), ("solver", 1), ("solver", 2)])
 def test_a_train_step_runs_with_each_head_and_the_flow_loss(tiny_benchmark, head, stage):
     config = tiny_config(stage, f"model.rotation_head={head}", "train.flow_weight=0.5")
     assert config.model.temporal_residual  # the cpu preset: stage 2 fuses the per-frame head's estimates
