@@ -141,6 +141,64 @@ def test_network_passes_compose_and_each_new_estimate_is_a_refinement_start(monk
     assert len(result.passes) == 2
 
 
+def test_pan_starts_turn_the_last_estimate_about_the_camera_y_axis_and_rescue_an_uncorrected_pan(monkeypatch):
+    """A stand-in network that removes the start's rotation about x and z but leaves its pan (about
+    y), as the networks do on real frames; a stand-in refinement that reaches the truth only from
+    within 5 deg of it (scores: closeness to the true extrinsic, the identity). A 14 deg pan is out
+    of reach from the network's estimate and within reach from the +12 deg pan start."""
+    from mamv2xcalib_jax.calibration.network_estimate import Calibration
+    from mamv2xcalib_jax.geometry import axis_angle_to_matrix
+
+    def rotation_of(vector):
+        return np.asarray(axis_angle_to_matrix(np.asarray(vector, np.float32)), np.float64)
+
+    def angle(R):
+        return float(np.arccos(np.clip((np.trace(R) - 1) / 2, -1, 1)))
+
+    pan = rotation_of([0.0, np.deg2rad(-14.0), 0.0])
+    start = rotation_of([0.1, 0.0, -0.08]) @ pan
+
+    def network(stages, batches, mesh, rotation, progress):
+        C = pan @ np.linalg.inv(rotation)  # leaves exactly the pan
+        return Calibration(C, C[None], np.zeros(1), np.zeros(1))
+
+    refined = []
+
+    def refine(frames, config, scene):
+        R = frames[0].lidar_to_camera[:3, :3]
+        refined.append(R)
+        reached = angle(R) < np.deg2rad(5.0)
+        correction = R.T if reached else np.eye(3)
+        score = 1.0 if reached else -angle(R)
+        extrinsics = np.stack([f.lidar_to_camera for f in frames])
+        return RefinementResult(correction, extrinsics, -angle(R), score, float("nan"), np.zeros(1), np.zeros(1), 0, 0, 0.0)
+
+    monkeypatch.setattr(camera, "calibrate", network)
+    monkeypatch.setattr(camera, "prepare_refinement", lambda frames, config: SimpleNamespace(sigmas=(np.deg2rad(1.0),)))
+    monkeypatch.setattr(camera, "refine_rotation", refine)
+    data = CameraData("cam", ["record"], [], [CameraFrame(np.zeros((8, 8)), np.zeros((1, 3)), np.eye(3), np.eye(4))], [])
+
+    plain = calibrate_camera(data, Method(("stage",), RefineConfig()), None, start)
+    assert np.rad2deg(angle(plain.correction @ start)) > 13.9
+    refined.clear()
+    result = calibrate_camera(data, Method(("stage",), RefineConfig(), pan_starts_deg=(12.0,)), None, start)
+    assert set(result.refinement_scores) == {"network", "network pan +12 deg", "network pan -12 deg", "start"}
+    assert result.refinement_start == "network pan +12 deg" and len(refined) == 4
+    np.testing.assert_allclose(result.correction @ start, np.eye(3), atol=1e-9)
+    # The pan turns the view about the image's vertical: a point on the optical axis moves along x.
+    np.testing.assert_allclose(camera.pan_rotation(12.0) @ [0.0, 0.0, 1.0],
+                               [np.sin(np.deg2rad(12.0)), 0.0, np.cos(np.deg2rad(12.0))], atol=1e-12)
+    np.testing.assert_allclose(camera.pan_rotation(-7.0), rotation_of([0.0, np.deg2rad(-7.0), 0.0]), atol=1e-6)
+
+
+def test_pan_starts_need_the_network_and_the_refinement_and_positive_angles():
+    for method in (dict(refine=RefineConfig()), dict(stages=("stage",))):
+        with pytest.raises(ValueError, match="pan starts"):
+            Method(**method, pan_starts_deg=(10.0,))
+    with pytest.raises(ValueError, match="pan starts"):
+        Method(("stage",), RefineConfig(), pan_starts_deg=(0.0,))
+
+
 def test_network_passes_must_be_positive():
     with pytest.raises(ValueError, match="network_passes"):
         Method(refine=RefineConfig(), network_passes=0)

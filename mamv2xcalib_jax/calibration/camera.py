@@ -58,7 +58,11 @@ class Method:
     better score (``refinement.alignment_score``: a function of the answer alone, so the two
     compare fairly); "network" only from the cascade's estimate. ``network_passes``: the cascade
     runs this many times, each from the previous pass's estimate (the network's answer is the
-    last); with the refinement, each pass's estimate is a start of its own. ``alignment_gate``
+    last); with the refinement, each pass's estimate is a start of its own. ``pan_starts_deg``
+    (with the refinement and a cascade): the last pass's estimate also turned about the camera's
+    y axis (the image's vertical, a pan for a level camera) by +-each angle, each a start of its
+    own: the depth map shows pitch and roll against the ground, which a pan leaves unchanged, and
+    on real frames the networks leave the start's pan nearly uncorrected. ``alignment_gate``
     (a cascade without the refinement): the network's answer is kept only if its alignment score
     beats the start's (module docstring)."""
 
@@ -67,6 +71,7 @@ class Method:
     refine_start: str = "both"
     network_passes: int = 1
     alignment_gate: bool = False
+    pan_starts_deg: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
         if not self.stages and self.refine is None:
@@ -75,6 +80,10 @@ class Method:
             raise ValueError(f"refine_start must be one of {REFINE_STARTS}, got {self.refine_start!r}")
         if self.network_passes < 1:
             raise ValueError(f"network_passes must be at least 1, got {self.network_passes}")
+        if self.pan_starts_deg and (not self.stages or self.refine is None):
+            raise ValueError("pan starts turn the network's estimate for the refinement: give --models and the refinement")
+        if any(not 0.0 < angle <= 90.0 for angle in self.pan_starts_deg):
+            raise ValueError(f"pan starts must be angles in (0, 90] deg, got {self.pan_starts_deg}")
         if self.alignment_gate and (not self.stages or self.refine is not None):
             raise ValueError("the alignment gate checks a network's answer without the refinement (which keeps "
                              "the best-scoring start itself): give --models and leave out --refine")
@@ -208,9 +217,13 @@ def cascade_passes(data: CameraData, method: Method, mesh: Mesh | None, start: n
 
 def _refinement_starts(method: Method, passes: list[Calibration], separation_deg: float) -> dict[str, np.ndarray]:
     """Label -> start correction [3, 3] of each refinement: each pass's estimate (or the start
-    without a cascade), then the start itself with ``refine_start="both"``; a start within
-    ``separation_deg`` of an earlier one is left out (its search would cover the same grid)."""
+    without a cascade), the last one turned by each of ``method.pan_starts_deg``, then the start
+    itself with ``refine_start="both"``; a start within ``separation_deg`` of an earlier one is left
+    out (its search would cover the same grid)."""
     candidates = [("network" if i == 0 else f"network pass {i + 1}", p.correction) for i, p in enumerate(passes)]
+    for angle in method.pan_starts_deg:
+        for sign in (1.0, -1.0):
+            candidates.append((f"network pan {sign * angle:+g} deg", pan_rotation(sign * angle) @ passes[-1].correction))
     if not passes or method.refine_start == "both":
         candidates.append(("start", np.eye(3)))
     starts = {}
@@ -218,6 +231,13 @@ def _refinement_starts(method: Method, passes: list[Calibration], separation_deg
         if all(rotation_angle_deg(correction.T @ other) > separation_deg for other in starts.values()):
             starts[label] = correction
     return starts
+
+
+def pan_rotation(angle_deg: float) -> np.ndarray:
+    """[3, 3] float64 rotation by ``angle_deg`` about the camera's y axis (left-multiplied onto an
+    extrinsic it turns the camera's view left or right in the image)."""
+    c, s = np.cos(np.deg2rad(angle_deg)), np.sin(np.deg2rad(angle_deg))
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
 
 
 def calibrate_camera(data: CameraData, method: Method, mesh: Mesh | None, start: np.ndarray | None = None,

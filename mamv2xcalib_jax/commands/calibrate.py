@@ -35,6 +35,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--network-passes", type=int, default=None, metavar="N",
                         help="run the cascade N times, each from its previous estimate; with the refinement each "
                              "pass's estimate is also a refinement start (default: 2 with the refinement, 1 without)")
+    parser.add_argument("--pan-starts", type=float, nargs="+", default=(), metavar="DEG",
+                        help="with --models and the refinement: also refine from the network's last estimate turned "
+                             "about the camera's y axis (a pan) by +-each angle, e.g. 12; each costs one refinement")
     parser.add_argument("--mirror-average", action=argparse.BooleanOptionalAction, default=True,
                         help="run each network also on the left-right mirrored frame and average the two estimates "
                              "(default; --no-mirror-average: the network on the frame alone)")
@@ -120,7 +123,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         refine = override(RefineConfig(), args.refine_set) if refinement_wanted(args) else None
         passes = args.network_passes if args.network_passes is not None else (2 if refine is not None else 1)
-        method = Method(stages, refine, args.refine_start, passes, args.alignment_gate)
+        method = Method(stages, refine, args.refine_start, passes, args.alignment_gate, tuple(args.pan_starts))
     except ValueError as error:
         raise SystemExit(str(error)) from None
     out_dir = args.out or args.run_dir / "calibration"

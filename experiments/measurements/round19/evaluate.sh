@@ -8,13 +8,17 @@ RUN=${RUN:?RUN=runs/NAME}
 LABEL=${LABEL:?LABEL=name}
 OUT=experiments/measurements/round19
 mkdir -p "$OUT/$LABEL"
-.venv/bin/mamv2xcalib eval --preset cpu --run-dir "$RUN" --figures 0 --stage 1 --no-progress | tail -4
-cp "$RUN/eval/test/results.json" "$OUT/$LABEL/eval_test.json"
-.venv/bin/mamv2xcalib eval --preset cpu --run-dir "$RUN" --figures 0 --stage 1 --no-progress --mirror-average | tail -4
-cp "$RUN/eval/test/results.json" "$OUT/$LABEL/eval_test_mirror.json"
+if [ -z "${SKIP_EVAL:-}" ]; then
+  .venv/bin/mamv2xcalib eval --preset cpu --run-dir "$RUN" --figures 0 --stage 1 --no-progress | tail -4
+  cp "$RUN/eval/test/results.json" "$OUT/$LABEL/eval_test.json"
+  .venv/bin/mamv2xcalib eval --preset cpu --run-dir "$RUN" --figures 0 --stage 1 --no-progress --mirror-average | tail -4
+  cp "$RUN/eval/test/results.json" "$OUT/$LABEL/eval_test_mirror.json"
+fi
 for deg in 20 5; do
   .venv/bin/mamv2xcalib calibrate --data ../shared/data/real/pjlab_opencalib --run-dir "$RUN" --restarts 0 --overlays 0 \
-      --models stage1_20deg --no-refine --self-test $deg --trials 30 --out "$OUT/$LABEL/calibrate_$deg" --no-progress 2>&1 | tail -3
+      --models stage1_20deg --no-refine --self-test $deg --trials 30 --out "$OUT/$LABEL/calibrate_$deg" --no-progress \
+      > "$OUT/$LABEL/calibrate_$deg.log" 2>&1 || true  # its exit status is the verdict (EXIT_CODES); the copy below fails if it wrote nothing
+  grep -v INFO "$OUT/$LABEL/calibrate_$deg.log" | tail -3
   cp "$OUT/$LABEL/calibrate_$deg/self_test.json" "$OUT/$LABEL/real_net${deg}_mirror_self_test.json"
 done
 .venv/bin/python $OUT/error_structure.py --run-dir "$RUN" --max-deg 20 --trials 30 --out "$OUT/$LABEL/error_structure_20.json" 2>&1 | grep -v Warn
