@@ -65,6 +65,21 @@ def test_calibrate_refines_by_default_and_not_with_the_alignment_gate():
         wanted("--no-refine", "--refine-set", "steps=10")
 
 
+def test_calibrate_adds_pan_starts_by_default_after_the_network_and_before_the_refinement():
+    from mamv2xcalib_jax import cli
+    from mamv2xcalib_jax.commands.calibrate import DEFAULT_PAN_STARTS_DEG, pan_starts_wanted
+
+    def wanted(*argv):
+        argv = ("calibrate", *argv)
+        return pan_starts_wanted(cli.build_parser(list(argv)).parse_args(list(argv)))
+
+    assert DEFAULT_PAN_STARTS_DEG and wanted("--models", "stage1_20deg") == DEFAULT_PAN_STARTS_DEG
+    assert wanted() == () and wanted("--models", "stage1_20deg", "--no-refine") == ()
+    assert wanted("--models", "stage1_20deg", "--alignment-gate") == ()
+    assert wanted("--models", "stage1_20deg", "--pan-starts") == ()
+    assert wanted("--models", "stage1_20deg", "--pan-starts", "8", "16") == (8.0, 16.0)
+
+
 class PrincipalPointProbe(nn.Module):
     """Turns about the camera's y axis by an angle read off the principal point it is given, so each
     view of a frame (another crop, another K) gets its own answer."""

@@ -18,6 +18,10 @@ from pathlib import Path
 from mamv2xcalib_jax.commands.common import add_common_arguments, config_from_args, configure_logging
 
 HELP = "estimate the rotation drift of the cameras in a data folder and write corrected extrinsics"
+# The networks leave a start's pan nearly uncorrected on real frames and the refinement reaches about
+# 9 deg, so the network's estimate turned by +-12 deg about the camera's y axis is refined too
+# (RESULTS.md, Round 19: +-20 deg trials within 1 deg 67 % -> 90 %, about 30 % more time).
+DEFAULT_PAN_STARTS_DEG = (12.0,)
 log = logging.getLogger("mamv2xcalib_jax.calibrate")
 
 
@@ -35,9 +39,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--network-passes", type=int, default=None, metavar="N",
                         help="run the cascade N times, each from its previous estimate; with the refinement each "
                              "pass's estimate is also a refinement start (default: 2 with the refinement, 1 without)")
-    parser.add_argument("--pan-starts", type=float, nargs="+", default=(), metavar="DEG",
+    parser.add_argument("--pan-starts", type=float, nargs="*", default=None, metavar="DEG",
                         help="with --models and the refinement: also refine from the network's last estimate turned "
-                             "about the camera's y axis (a pan) by +-each angle, e.g. 12; each costs one refinement")
+                             "about the camera's y axis (a pan) by +-each angle; each costs one refinement (default: "
+                             f"{' '.join(f'{a:g}' for a in DEFAULT_PAN_STARTS_DEG)} with both; --pan-starts alone: none)")
     parser.add_argument("--mirror-average", action=argparse.BooleanOptionalAction, default=True,
                         help="run each network also on the left-right mirrored frame and average the two estimates "
                              "(default; --no-mirror-average: the network on the frame alone)")
@@ -96,6 +101,14 @@ def refinement_wanted(args: argparse.Namespace) -> bool:
     return wanted
 
 
+def pan_starts_wanted(args: argparse.Namespace) -> tuple[float, ...]:
+    """The pan starts' angles: ``--pan-starts`` if given (none when given without angles), else
+    ``DEFAULT_PAN_STARTS_DEG`` where the calibration runs the network then the refinement."""
+    if args.pan_starts is not None:
+        return tuple(args.pan_starts)
+    return DEFAULT_PAN_STARTS_DEG if args.models and refinement_wanted(args) else ()
+
+
 def run(args: argparse.Namespace) -> int:
     import numpy as np
     from tqdm import tqdm
@@ -123,7 +136,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         refine = override(RefineConfig(), args.refine_set) if refinement_wanted(args) else None
         passes = args.network_passes if args.network_passes is not None else (2 if refine is not None else 1)
-        method = Method(stages, refine, args.refine_start, passes, args.alignment_gate, tuple(args.pan_starts))
+        method = Method(stages, refine, args.refine_start, passes, args.alignment_gate, pan_starts_wanted(args))
     except ValueError as error:
         raise SystemExit(str(error)) from None
     out_dir = args.out or args.run_dir / "calibration"
@@ -193,7 +206,8 @@ def run(args: argparse.Namespace) -> int:
         overall_test = overall_summary(list(self_tests.values()))
         (out_dir / "self_test.json").write_text(json.dumps(
             {"max_deg": args.self_test, "trials": args.trials, "seed": args.seed, "method": method.name,
-             "network_passes": method.network_passes if method.stages else None, "cameras": per_camera, "overall": overall_test}, indent=2))
+             "network_passes": method.network_passes if method.stages else None,
+             "pan_starts_deg": list(method.pan_starts_deg), "cameras": per_camera, "overall": overall_test}, indent=2))
         print(format_summary(per_camera, overall_test, args.self_test, method.name))
         print(f"wrote {out_dir / 'self_test.json'}")
     print(f"wrote {summary_path}; verdict {overall}")

@@ -17,3 +17,8 @@ date
     --pan-starts $PAN --overlays 0 --no-progress --out $R/real_default_pan$PAN 2>&1 | grep -v INFO
 cp $R/real_default_pan$PAN/calibration.json $OUT/operator_calibration.json
 date
+# +-5 deg, the first TRIALS5 (default 5) trials per camera (every trial should end where the refinement lands from the reference).
+.venv/bin/mamv2xcalib calibrate --data ../shared/data/real/pjlab_opencalib --run-dir $R --restarts 0 --overlays 0 \
+    --models stage1_20deg --pan-starts $PAN --no-progress --self-test 5 --trials ${TRIALS5:-5} --out $R/real_netref5_pan$PAN 2>&1 | grep -v INFO | tail -8
+cp $R/real_netref5_pan$PAN/self_test.json $OUT/real_netref5_self_test.json
+date
