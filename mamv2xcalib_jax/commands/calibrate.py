@@ -42,7 +42,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--pan-starts", type=float, nargs="*", default=None, metavar="DEG",
                         help="with --models and the refinement: also refine from the network's last estimate turned "
                              "about the camera's y axis (a pan) by +-each angle; each costs one refinement (default: "
-                             f"{' '.join(f'{a:g}' for a in DEFAULT_PAN_STARTS_DEG)} with both; --pan-starts alone: none)")
+                             f"{' '.join(f'{a:g}' for a in DEFAULT_PAN_STARTS_DEG)}; --pan-starts alone: none)")
     parser.add_argument("--mirror-average", action=argparse.BooleanOptionalAction, default=True,
                         help="run each network also on the left-right mirrored frame and average the two estimates "
                              "(default; --no-mirror-average: the network on the frame alone)")
