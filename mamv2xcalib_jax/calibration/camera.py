@@ -30,12 +30,15 @@ import logging
 import time
 from typing import Sequence
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh
 
 from mamv2xcalib_jax.calibration.network_estimate import Calibration, calibrate
 from mamv2xcalib_jax.calibration.self_test import rotation_angle_deg
 from mamv2xcalib_jax.experiment import ExperimentConfig
+from mamv2xcalib_jax.geometry import axis_angle_to_matrix
 from mamv2xcalib_jax.inference import CascadeStage
 from mamv2xcalib_jax.pipeline.loader import BatchLoader
 from mamv2xcalib_jax.readers import DataError, FrameRecord
@@ -236,8 +239,8 @@ def _refinement_starts(method: Method, passes: list[Calibration], separation_deg
 def pan_rotation(angle_deg: float) -> np.ndarray:
     """[3, 3] float64 rotation by ``angle_deg`` about the camera's y axis (left-multiplied onto an
     extrinsic it turns the camera's view left or right in the image)."""
-    c, s = np.cos(np.deg2rad(angle_deg)), np.sin(np.deg2rad(angle_deg))
-    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+    with jax.enable_x64(True):
+        return np.asarray(axis_angle_to_matrix(jnp.array([0.0, np.deg2rad(angle_deg), 0.0], jnp.float64)), np.float64)
 
 
 def calibrate_camera(data: CameraData, method: Method, mesh: Mesh | None, start: np.ndarray | None = None,
