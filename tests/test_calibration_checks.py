@@ -57,6 +57,10 @@ def test_a_perfect_method_scores_zero_and_a_biased_one_its_bias():
     # Each start's rotation vector has the start's angle as its length.
     np.testing.assert_allclose(np.linalg.norm(trials["start_rotation_vector_deg"], axis=1), idle.initial_errors_deg,
                                atol=1e-3)
+    # A method that does nothing answers with the start itself.
+    np.testing.assert_allclose(trials["answer_rotation_vector_deg"], trials["start_rotation_vector_deg"], atol=1e-6)
+    np.testing.assert_allclose(np.linalg.norm(biased.summary()["per_trial"]["answer_rotation_vector_deg"], axis=1), 2.0,
+                               atol=1e-3)
     assert len(trials["seconds"]) == len(trials["repeatability_deg"]) == 12
 
 

@@ -80,10 +80,12 @@ class SelfTest:
     def summary(self) -> dict:
         """The errors' table at the top level (``mean_deg``, ``within_1deg``, ...), under
         "initial" / "calibrated" / "repeatability" the three tables, and under "per_trial" each
-        trial's start rotation vector (degrees, camera frame), initial and calibrated error,
-        repeatability and seconds, in trial order."""
-        start_vectors = np.rad2deg(np.asarray(matrix_to_axis_angle(jnp.asarray(self.starts, jnp.float32)), np.float64))
-        per_trial = {"start_rotation_vector_deg": start_vectors.tolist(),
+        trial's start rotation vector and its answer's (the residual rotation C S; degrees, camera
+        frame), initial and calibrated error, repeatability and seconds, in trial order."""
+        def vectors(R):
+            return np.rad2deg(np.asarray(matrix_to_axis_angle(jnp.asarray(R, jnp.float32)), np.float64)).tolist()
+
+        per_trial = {"start_rotation_vector_deg": vectors(self.starts), "answer_rotation_vector_deg": vectors(self.answers),
                      "initial_deg": self.initial_errors_deg.tolist(), "calibrated_deg": self.errors_deg.tolist(),
                      "repeatability_deg": self.repeatability_deg.tolist(), "seconds": self.seconds.tolist()}
         return {**overall_summary([self]),

@@ -21,4 +21,4 @@ for deg in 20 5; do
   grep -v INFO "$OUT/$LABEL/calibrate_$deg.log" | tail -3
   cp "$OUT/$LABEL/calibrate_$deg/self_test.json" "$OUT/$LABEL/real_net${deg}_mirror_self_test.json"
 done
-.venv/bin/python $OUT/error_structure.py --run-dir "$RUN" --max-deg 20 --trials 30 --out "$OUT/$LABEL/error_structure_20.json" 2>&1 | grep -v Warn
+.venv/bin/python $OUT/error_structure.py "$OUT/$LABEL/real_net20_mirror_self_test.json" --out "$OUT/$LABEL/error_structure_20.json"
