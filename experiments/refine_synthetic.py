@@ -7,10 +7,14 @@ the start S of calibrate): the network (``--network-passes`` passes, 2 by defaul
 with the refinement), then the refinement from each pass's estimate and from the start. Prints the
 eval's table (``metrics.format_table``: total, roll, pitch, yaw; median, p95, max) and the share
 within 1 deg for the initial error, each network pass and network + refinement, and writes the
-per-frame errors.
+per-frame errors. ``--pan-starts DEG --pan-axes none camera-y ground`` makes one network + refinement
+row per pan axis (calibrate's ``--pan-starts`` / ``--pan-axis``; "none": no pan starts), the same
+frames and network passes; ``--mount pole|vehicle`` keeps the test frames whose camera sits more
+(pole) or less (vehicle) than 3 m above the ground plane of its cloud under the true extrinsic.
 
 Run: ``.venv/bin/python experiments/refine_synthetic.py --run-dir runs/v1s --benchmark DIR
-[--frames N] [--out FILE] [--refine-set FIELD=VALUE ...]`` (the benchmark folder under data_cache/).
+[--frames N] [--out FILE] [--refine-set FIELD=VALUE ...] [--mount pole] [--pan-starts 12 --pan-axes none ground]``
+(the benchmark folder under data_cache/).
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ import numpy as np
 from tqdm import tqdm
 
 from mamv2xcalib_jax.calibration.camera import Method, calibrate_camera, load_camera
+from mamv2xcalib_jax.calibration.ground import fit_ground_plane
 from mamv2xcalib_jax.config import override
 from mamv2xcalib_jax.devices import data_mesh
 from mamv2xcalib_jax.experiment import experiment_preset
@@ -31,6 +36,7 @@ from mamv2xcalib_jax.geometry import euler_xyz_to_matrix, matrix_to_quaternion
 from mamv2xcalib_jax.inference import restore_stage
 from mamv2xcalib_jax.metrics import format_table, rotation_errors, summarize
 from mamv2xcalib_jax.readers import load_frames
+from mamv2xcalib_jax.readers.pointcloud import read_point_cloud
 from mamv2xcalib_jax.refinement import RefineConfig
 
 
@@ -47,6 +53,11 @@ def main() -> None:
                         help="as calibrate's (its default with --refine); a row for every pass")
     parser.add_argument("--refine-set", nargs="*", default=[], metavar="FIELD=VALUE",
                         help="RefineConfig overrides, as calibrate's, e.g. search_deg=12")
+    parser.add_argument("--mount", choices=("any", "pole", "vehicle"), default="any",
+                        help="only cameras more (pole) or less (vehicle) than 3 m above their ground plane")
+    parser.add_argument("--pan-starts", type=float, nargs="*", default=[], metavar="DEG")
+    parser.add_argument("--pan-axes", nargs="*", default=["ground"], choices=("none", "camera-y", "ground"),
+                        help="with --pan-starts: one network+refine row per axis")
     args = parser.parse_args()
 
     path = args.benchmark / "perturbations" / f"test_{args.max_deg:g}deg_seed{args.seed}.json"
@@ -54,20 +65,32 @@ def main() -> None:
     records = [record for record in load_frames(args.benchmark, "test") if record.frame_id in angles]
     if not records:
         raise SystemExit(f"no test frame of {args.benchmark} has a perturbation in {path}")
+    if args.mount != "any":
+        records = [record for record in records if (camera_height(record) > 3.0) == (args.mount == "pole")]
     records = records[: args.frames]
     mesh = data_mesh()
     stage = restore_stage(args.run_dir / args.model, experiment_preset("cpu", 1, []))
-    method = Method((stage,), override(RefineConfig(), args.refine_set), network_passes=args.network_passes)
+    refine = override(RefineConfig(), args.refine_set)
+    if args.pan_starts:
+        methods = {f"network+refine, pan {axis}": Method((stage,), refine, network_passes=args.network_passes,
+                                                          pan_starts_deg=() if axis == "none" else tuple(args.pan_starts),
+                                                          pan_axis="ground" if axis == "none" else axis)
+                   for axis in args.pan_axes}
+    else:
+        methods = {"network+refine": Method((stage,), refine, network_passes=args.network_passes)}
     passes = ["network"] + [f"network pass {k}" for k in range(2, args.network_passes + 1)]
-    corrections = {name: [] for name in ["initial", *passes, "network+refine"]}  # C per frame; the truth is S^T
+    corrections = {name: [] for name in ["initial", *passes, *methods]}  # C per frame; the truth is S^T
     truths = []
     for record in tqdm(records, desc="test frames", unit="frame"):
         start = np.asarray(euler_xyz_to_matrix(np.deg2rad(np.asarray(angles[record.frame_id], np.float32))), np.float64)
-        data = load_camera(record.frame_id, [record], stage.config, method, mesh)
-        result = calibrate_camera(data, method, mesh, start)  # .passes: the estimates before refinement
+        data = load_camera(record.frame_id, [record], stage.config, next(iter(methods.values())), mesh)
         truths.append(start.T)
-        for name, correction in zip(corrections, [np.eye(3), *(p.correction for p in result.passes), result.correction]):
-            corrections[name].append(correction)
+        corrections["initial"].append(np.eye(3))
+        for label, method in methods.items():
+            result = calibrate_camera(data, method, mesh, start)  # .passes: the estimates before refinement
+            corrections[label].append(result.correction)
+        for name, estimate in zip(passes, result.passes):
+            corrections[name].append(estimate.correction)
     # The eval's own errors (metrics.rotation_errors), read from R(C) R(S^T)^T = C S.
     quaternion = lambda matrices: matrix_to_quaternion(jnp.asarray(np.stack(matrices), jnp.float32))  # noqa: E731
     errors = {name: {key: np.asarray(value, np.float64) for key, value in
@@ -81,6 +104,13 @@ def main() -> None:
         args.out.write_text(json.dumps({"frames": [r.frame_id for r in records],
                                         "errors_deg": {name: values["total"].tolist() for name, values in errors.items()}},
                                        indent=1))
+
+
+def camera_height(record) -> float:
+    """The camera's height (m) above the ground plane of its cloud under the record's extrinsic."""
+    T = record.lidar_to_camera
+    plane = fit_ground_plane(read_point_cloud(record.pointcloud_path)[:, :3] @ T[:3, :3].T + T[:3, 3])
+    return float("nan") if plane is None else plane.height
 
 
 if __name__ == "__main__":

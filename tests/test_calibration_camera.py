@@ -8,6 +8,7 @@ import pytest
 
 from mamv2xcalib_jax.calibration import camera
 from mamv2xcalib_jax.calibration.camera import CameraData, Method, calibrate_camera, camera_halves
+from mamv2xcalib_jax.calibration.ground import rotation_about
 from mamv2xcalib_jax.refinement import CameraFrame, RefineConfig, RefinementResult
 
 
@@ -181,14 +182,73 @@ def test_pan_starts_turn_the_last_estimate_about_the_camera_y_axis_and_rescue_an
     plain = calibrate_camera(data, Method(("stage",), RefineConfig()), None, start)
     assert np.rad2deg(angle(plain.correction @ start)) > 13.9
     refined.clear()
-    result = calibrate_camera(data, Method(("stage",), RefineConfig(), pan_starts_deg=(12.0,)), None, start)
+    result = calibrate_camera(data, Method(("stage",), RefineConfig(), pan_starts_deg=(12.0,), pan_axis="camera-y"),
+                              None, start)
     assert set(result.refinement_scores) == {"network", "network pan +12 deg", "network pan -12 deg", "start"}
     assert result.refinement_start == "network pan +12 deg" and len(refined) == 4
     np.testing.assert_allclose(result.correction @ start, np.eye(3), atol=1e-9)
+    np.testing.assert_array_equal(result.pan_axis[0], [0.0, 1.0, 0.0])
+    assert result.pan_axis[1] == "camera-y"
     # The pan turns the view about the image's vertical: a point on the optical axis moves along x.
-    np.testing.assert_allclose(camera.pan_rotation(12.0) @ [0.0, 0.0, 1.0],
+    np.testing.assert_allclose(rotation_about([0.0, 1.0, 0.0], 12.0) @ [0.0, 0.0, 1.0],
                                [np.sin(np.deg2rad(12.0)), 0.0, np.cos(np.deg2rad(12.0))], atol=1e-12)
-    np.testing.assert_allclose(camera.pan_rotation(-7.0), rotation_of([0.0, np.deg2rad(-7.0), 0.0]), atol=1e-6)
+    np.testing.assert_allclose(rotation_about([0.0, 2.0, 0.0], -7.0), rotation_of([0.0, np.deg2rad(-7.0), 0.0]),
+                               atol=1e-6)
+
+
+def test_pan_starts_about_the_ground_normal_rescue_a_pitched_camera_that_the_y_axis_misses(monkeypatch):
+    """A roadside camera pitched 30 deg down over a flat road; the stand-in network leaves a 14 deg
+    turn about the ground's normal (the rotation that leaves the road's depth map as it was); the
+    stand-in refinement reaches the truth only from within 5 deg. Turned about the fitted ground
+    normal, the +12 deg start is 2 deg from the truth; turned about the camera's y axis it is more
+    than 5 deg off (the two axes are 30 deg apart), so only the ground axis rescues the camera."""
+    from mamv2xcalib_jax.calibration.network_estimate import Calibration
+
+    pitch = np.deg2rad(30.0)
+    up = np.array([0.0, -np.cos(pitch), -np.sin(pitch)])  # the road's normal in the camera frame
+    left, forward = np.array([1.0, 0.0, 0.0]), np.cross(up, [1.0, 0.0, 0.0])
+    rng = np.random.default_rng(1)
+    road = (rng.uniform(-10, 10, (3000, 1)) * left + rng.uniform(3, 40, (3000, 1)) * forward - 6.0 * up)
+    clutter = rng.uniform(-20, 20, (600, 3)) + [0.0, 0.0, 25.0]
+    points = np.concatenate([road, clutter])
+    turn = rotation_about(up, -14.0)
+
+    def angle(R):
+        return float(np.arccos(np.clip((np.trace(R) - 1) / 2, -1, 1)))
+
+    def network(stages, batches, mesh, rotation, progress):
+        C = turn @ np.linalg.inv(rotation)
+        return Calibration(C, C[None], np.zeros(1), np.zeros(1))
+
+    def refine(frames, config, scene):
+        R = frames[0].lidar_to_camera[:3, :3]
+        reached = angle(R) < np.deg2rad(5.0)
+        extrinsics = np.stack([f.lidar_to_camera for f in frames])
+        return RefinementResult(R.T if reached else np.eye(3), extrinsics, -angle(R), 1.0 if reached else -angle(R),
+                                float("nan"), np.zeros(1), np.zeros(1), 0, 0, 0.0)
+
+    monkeypatch.setattr(camera, "calibrate", network)
+    monkeypatch.setattr(camera, "prepare_refinement", lambda frames, config: SimpleNamespace(sigmas=(np.deg2rad(1.0),)))
+    monkeypatch.setattr(camera, "refine_rotation", refine)
+    start = rotation_about([1.0, 0.0, 0.0], 8.0) @ turn
+    # The true extrinsic is the identity: the points are the road in the true camera frame, and
+    # under the network's estimate (turn) they are turned about the road's normal, which stays.
+    data = CameraData("cam", ["record"], [], [CameraFrame(np.zeros((8, 8)), points, np.eye(3), np.eye(4))], [])
+    for axis, rescued in (("camera-y", False), ("ground", True)):
+        result = calibrate_camera(data, Method(("stage",), RefineConfig(), pan_starts_deg=(12.0,), pan_axis=axis),
+                                  None, start)
+        assert result.pan_axis[1] == axis
+        error = np.rad2deg(angle(result.correction @ start))
+        assert (error < 1e-6) if rescued else (error > 5.0), (axis, error)
+    np.testing.assert_allclose(result.pan_axis[0], up, atol=1e-3)
+    # The result file says which axis the pan starts turned about.
+    from mamv2xcalib_jax.calibration.report import camera_confidence
+
+    data.records[0] = SimpleNamespace(lidar_to_camera=np.eye(4))
+    method = Method(("stage",), RefineConfig(), pan_starts_deg=(12.0,), pan_axis="ground")
+    recorded = camera_confidence(data, result, {}, "ok", [], method)["refinement"]["pan_axis"]
+    assert recorded["from"] == "ground"
+    np.testing.assert_allclose(recorded["axis_camera_frame"], up, atol=1e-3)
 
 
 def test_pan_starts_need_the_network_and_the_refinement_and_positive_angles():
@@ -197,6 +257,8 @@ def test_pan_starts_need_the_network_and_the_refinement_and_positive_angles():
             Method(**method, pan_starts_deg=(10.0,))
     with pytest.raises(ValueError, match="pan starts"):
         Method(("stage",), RefineConfig(), pan_starts_deg=(0.0,))
+    with pytest.raises(ValueError, match="pan_axis"):
+        Method(("stage",), RefineConfig(), pan_starts_deg=(10.0,), pan_axis="z")
 
 
 def test_network_passes_must_be_positive():

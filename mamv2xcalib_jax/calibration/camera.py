@@ -30,15 +30,13 @@ import logging
 import time
 from typing import Sequence
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh
 
+from mamv2xcalib_jax.calibration.ground import fit_ground_plane, rotation_about
 from mamv2xcalib_jax.calibration.network_estimate import Calibration, calibrate
 from mamv2xcalib_jax.calibration.self_test import rotation_angle_deg
 from mamv2xcalib_jax.experiment import ExperimentConfig
-from mamv2xcalib_jax.geometry import axis_angle_to_matrix
 from mamv2xcalib_jax.inference import CascadeStage
 from mamv2xcalib_jax.pipeline.loader import BatchLoader
 from mamv2xcalib_jax.readers import DataError, FrameRecord
@@ -50,6 +48,7 @@ log = logging.getLogger(__name__)
 
 
 REFINE_STARTS = ("both", "network")
+PAN_AXES = ("ground", "camera-y")
 GATE_CONFIG = RefineConfig()  # the alignment gate scores with the refinement's default edge points and maps
 
 
@@ -62,10 +61,13 @@ class Method:
     compare fairly); "network" only from the cascade's estimate. ``network_passes``: the cascade
     runs this many times, each from the previous pass's estimate (the network's answer is the
     last); with the refinement, each pass's estimate is a start of its own. ``pan_starts_deg``
-    (with the refinement and a cascade): the last pass's estimate also turned about the camera's
-    y axis (the image's vertical, a pan for a level camera) by +-each angle, each a start of its
-    own: the depth map shows pitch and roll against the ground, which a pan leaves unchanged, and
-    on real frames the networks leave the start's pan nearly uncorrected. ``alignment_gate``
+    (with the refinement and a cascade): the last pass's estimate also turned by +-each angle about
+    ``pan_axis``, each a start of its own: the depth map shows pitch and roll against the ground,
+    which a turn about the ground's normal leaves unchanged, and on real frames the networks leave
+    the start's pan nearly uncorrected. ``pan_axis``: "camera-y", the image's vertical, or
+    "ground", the normal of the ground plane fitted to the frames' points under that estimate
+    (``ground.fit_ground_plane``; the camera's y axis where no ground is found): the same for a
+    level camera, 20 deg apart on a pole camera pitched 20 deg down. ``alignment_gate``
     (a cascade without the refinement): the network's answer is kept only if its alignment score
     beats the start's (module docstring)."""
 
@@ -75,6 +77,7 @@ class Method:
     network_passes: int = 1
     alignment_gate: bool = False
     pan_starts_deg: tuple[float, ...] = ()
+    pan_axis: str = "camera-y"
 
     def __post_init__(self) -> None:
         if not self.stages and self.refine is None:
@@ -87,6 +90,8 @@ class Method:
             raise ValueError("pan starts turn the network's estimate for the refinement: give --models and the refinement")
         if any(not 0.0 < angle <= 90.0 for angle in self.pan_starts_deg):
             raise ValueError(f"pan starts must be angles in (0, 90] deg, got {self.pan_starts_deg}")
+        if self.pan_axis not in PAN_AXES:
+            raise ValueError(f"pan_axis must be one of {PAN_AXES}, got {self.pan_axis!r}")
         if self.alignment_gate and (not self.stages or self.refine is not None):
             raise ValueError("the alignment gate checks a network's answer without the refinement (which keeps "
                              "the best-scoring start itself): give --models and leave out --refine")
@@ -128,7 +133,9 @@ class CameraResult:
     refinement_scores: the final score of the refinement from each start it ran from ("network",
     "network pass 2", ..., "start"; a pass whose estimate repeats an earlier start is not refined
     again); gate_scores: with the alignment gate, the alignment score of the "network" answer and
-    of the "start" (the larger is kept)."""
+    of the "start" (the larger is kept); pan_axis: with pan starts, the unit axis [3] they turned
+    about (camera frame of the last pass's estimate) and where it came from ("ground" or
+    "camera-y")."""
 
     correction: np.ndarray
     passes: list[Calibration]
@@ -136,6 +143,7 @@ class CameraResult:
     seconds: float
     refinement_scores: dict[str, float] = dataclasses.field(default_factory=dict)
     gate_scores: dict[str, float] = dataclasses.field(default_factory=dict)
+    pan_axis: tuple[np.ndarray, str] | None = None
 
     @property
     def network(self) -> Calibration | None:
@@ -218,15 +226,17 @@ def cascade_passes(data: CameraData, method: Method, mesh: Mesh | None, start: n
     return passes
 
 
-def _refinement_starts(method: Method, passes: list[Calibration], separation_deg: float) -> dict[str, np.ndarray]:
+def _refinement_starts(method: Method, passes: list[Calibration], separation_deg: float,
+                       pan_axis: np.ndarray | None = None) -> dict[str, np.ndarray]:
     """Label -> start correction [3, 3] of each refinement: each pass's estimate (or the start
-    without a cascade), the last one turned by each of ``method.pan_starts_deg``, then the start
-    itself with ``refine_start="both"``; a start within ``separation_deg`` of an earlier one is left
-    out (its search would cover the same grid)."""
+    without a cascade), the last one turned about ``pan_axis`` [3] by each of
+    ``method.pan_starts_deg``, then the start itself with ``refine_start="both"``; a start within
+    ``separation_deg`` of an earlier one is left out (its search would cover the same grid)."""
     candidates = [("network" if i == 0 else f"network pass {i + 1}", p.correction) for i, p in enumerate(passes)]
     for angle in method.pan_starts_deg:
         for sign in (1.0, -1.0):
-            candidates.append((f"network pan {sign * angle:+g} deg", pan_rotation(sign * angle) @ passes[-1].correction))
+            turn = rotation_about(pan_axis, sign * angle)
+            candidates.append((f"network pan {sign * angle:+g} deg", turn @ passes[-1].correction))
     if not passes or method.refine_start == "both":
         candidates.append(("start", np.eye(3)))
     starts = {}
@@ -236,11 +246,18 @@ def _refinement_starts(method: Method, passes: list[Calibration], separation_deg
     return starts
 
 
-def pan_rotation(angle_deg: float) -> np.ndarray:
-    """[3, 3] float64 rotation by ``angle_deg`` about the camera's y axis (left-multiplied onto an
-    extrinsic it turns the camera's view left or right in the image)."""
-    with jax.enable_x64(True):
-        return np.asarray(axis_angle_to_matrix(jnp.array([0.0, np.deg2rad(angle_deg), 0.0], jnp.float64)), np.float64)
+def pan_axis_of(frames: Sequence[CameraFrame], method: Method) -> tuple[np.ndarray, str]:
+    """The axis [3] (camera frame of ``frames``' extrinsics) the pan starts turn about, and where it
+    came from: the ground plane's normal fitted to all frames' points (``method.pan_axis="ground"``)
+    or, without one found or asked for, the camera's y axis ("camera-y")."""
+    if method.pan_axis == "ground":
+        points = [frame.points[:: max(1, len(frame.points) // 20000), :3] @ frame.lidar_to_camera[:3, :3].T
+                  + frame.lidar_to_camera[:3, 3] for frame in frames]
+        plane = fit_ground_plane(np.concatenate(points)) if points else None
+        if plane is not None:
+            return plane.normal, "ground"
+        log.info("no ground plane found in the points: the pan starts turn about the camera's y axis")
+    return np.array([0.0, 1.0, 0.0]), "camera-y"
 
 
 def calibrate_camera(data: CameraData, method: Method, mesh: Mesh | None, start: np.ndarray | None = None,
@@ -250,6 +267,7 @@ def calibrate_camera(data: CameraData, method: Method, mesh: Mesh | None, start:
     start = np.eye(3) if start is None else np.asarray(start, np.float64)
     passes = cascade_passes(data, method, mesh, start, progress) if method.stages else []
     correction, refinement, scores, gate = (passes[-1].correction if passes else np.eye(3)), None, {}, {}
+    pan_axis = None
 
     def at(initial: np.ndarray) -> list[CameraFrame]:
         return [frame._replace(lidar_to_camera=corrected_extrinsic(initial @ start, frame.lidar_to_camera))
@@ -268,12 +286,15 @@ def calibrate_camera(data: CameraData, method: Method, mesh: Mesh | None, start:
             correction = np.eye(3)
     if method.refine is not None:
         scene = scene_of(method.refine)
+        pan_axis = pan_axis_of(at(passes[-1].correction), method) if method.pan_starts_deg else None
         best = None
-        for label, initial in _refinement_starts(method, passes, np.rad2deg(scene.sigmas[0])).items():
+        axis = None if pan_axis is None else pan_axis[0]
+        starts = _refinement_starts(method, passes, np.rad2deg(scene.sigmas[0]), axis)
+        for label, initial in starts.items():
             candidate = refine_rotation(at(initial), method.refine, scene)
             scores[label] = candidate.score_after
             if best is None or candidate.score_after > best[1].score_after:
                 best = (initial, candidate)
         initial, refinement = best
         correction = refinement.correction @ initial
-    return CameraResult(correction, passes, refinement, time.perf_counter() - began, scores, gate)
+    return CameraResult(correction, passes, refinement, time.perf_counter() - began, scores, gate, pan_axis)

@@ -38,6 +38,9 @@ def camera_confidence(data: CameraData, result: CameraResult, checks: dict, stat
                                     "iterations": refinement.iterations, "candidates": refinement.candidates,
                                     "seconds": refinement.seconds, "start": result.refinement_start,
                                     "score_after_by_start": dict(result.refinement_scores)}
+        if result.pan_axis is not None:
+            axis, source = result.pan_axis
+            confidence["refinement"]["pan_axis"] = {"axis_camera_frame": [float(v) for v in axis], "from": source}
     return confidence
 
 

@@ -41,8 +41,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "pass's estimate is also a refinement start (default: 2 with the refinement, 1 without)")
     parser.add_argument("--pan-starts", type=float, nargs="*", default=None, metavar="DEG",
                         help="with --models and the refinement: also refine from the network's last estimate turned "
-                             "about the camera's y axis (a pan) by +-each angle; each costs one refinement (default: "
+                             "about the camera's y axis (a pan; --pan-axis) by +-each angle; each costs one refinement "
+                             "(default: "
                              f"{' '.join(f'{a:g}' for a in DEFAULT_PAN_STARTS_DEG)}; --pan-starts alone: none)")
+    parser.add_argument("--pan-axis", default="camera-y", choices=("ground", "camera-y"),
+                        help="what the pan starts turn about: the camera's y axis (default), or the normal of the "
+                             "ground plane fitted to the LiDAR points under the network's estimate (the camera's y "
+                             "axis where none is found), the turn a depth map cannot see (the same for a level "
+                             "camera, 20 deg apart on a pole camera pitched 20 deg down)")
     parser.add_argument("--mirror-average", action=argparse.BooleanOptionalAction, default=True,
                         help="run each network also on the left-right mirrored frame and average the two estimates "
                              "(default; --no-mirror-average: the network on the frame alone)")
@@ -136,7 +142,8 @@ def run(args: argparse.Namespace) -> int:
     try:
         refine = override(RefineConfig(), args.refine_set) if refinement_wanted(args) else None
         passes = args.network_passes if args.network_passes is not None else (2 if refine is not None else 1)
-        method = Method(stages, refine, args.refine_start, passes, args.alignment_gate, pan_starts_wanted(args))
+        method = Method(stages, refine, args.refine_start, passes, args.alignment_gate, pan_starts_wanted(args),
+                        args.pan_axis)
     except ValueError as error:
         raise SystemExit(str(error)) from None
     out_dir = args.out or args.run_dir / "calibration"
@@ -207,7 +214,7 @@ def run(args: argparse.Namespace) -> int:
         (out_dir / "self_test.json").write_text(json.dumps(
             {"max_deg": args.self_test, "trials": args.trials, "seed": args.seed, "method": method.name,
              "network_passes": method.network_passes if method.stages else None,
-             "pan_starts_deg": list(method.pan_starts_deg), "cameras": per_camera, "overall": overall_test}, indent=2))
+             "pan_starts_deg": list(method.pan_starts_deg), "pan_axis": method.pan_axis, "cameras": per_camera, "overall": overall_test}, indent=2))
         print(format_summary(per_camera, overall_test, args.self_test, method.name))
         print(f"wrote {out_dir / 'self_test.json'}")
     print(f"wrote {summary_path}; verdict {overall}")

@@ -2,11 +2,11 @@
 # Round 19's evaluations of one run: the default test split (`make eval`, one view and mirror-averaged),
 # the network alone on the real frames (calibrate's self-test, +-20 and +-5, 30 trials per camera), and
 # the structure of its real-frame error at +-20 (error_structure.py).
-#   RUN=runs/r18_more LABEL=r18_more bash experiments/measurements/round19/evaluate.sh
+#   RUN=runs/r18_more LABEL=r18_more bash experiments/measurements/round19/evaluate.sh   (OUT=DIR: elsewhere)
 set -euo pipefail
 RUN=${RUN:?RUN=runs/NAME}
 LABEL=${LABEL:?LABEL=name}
-OUT=experiments/measurements/round19
+OUT=${OUT:-experiments/measurements/round19}
 mkdir -p "$OUT/$LABEL"
 if [ -z "${SKIP_EVAL:-}" ]; then
   .venv/bin/mamv2xcalib eval --preset cpu --run-dir "$RUN" --figures 0 --stage 1 --no-progress | tail -4
@@ -21,4 +21,4 @@ for deg in 20 5; do
   grep -v INFO "$OUT/$LABEL/calibrate_$deg.log" | tail -3
   cp "$OUT/$LABEL/calibrate_$deg/self_test.json" "$OUT/$LABEL/real_net${deg}_mirror_self_test.json"
 done
-.venv/bin/python $OUT/error_structure.py "$OUT/$LABEL/real_net20_mirror_self_test.json" --out "$OUT/$LABEL/error_structure_20.json"
+.venv/bin/python experiments/measurements/round19/error_structure.py "$OUT/$LABEL/real_net20_mirror_self_test.json" --out "$OUT/$LABEL/error_structure_20.json"
