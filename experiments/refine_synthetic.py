@@ -13,7 +13,8 @@ frames and network passes; ``--mount pole|vehicle`` keeps the test frames whose 
 (pole) or less (vehicle) than 3 m above the ground plane of its cloud under the true extrinsic.
 
 Run: ``.venv/bin/python experiments/refine_synthetic.py --run-dir runs/v1s --benchmark DIR
-[--frames N] [--out FILE] [--refine-set FIELD=VALUE ...] [--mount pole] [--pan-starts 12 --pan-axes none ground]``
+[--frames N] [--out FILE] [--refine-set FIELD=VALUE ...] [--mount pole] [--per-drive]
+[--pan-starts 12 --pan-axes none ground]`` (``--frames``: the first N frames, or drives with ``--per-drive``)
 (the benchmark folder under data_cache/).
 """
 
@@ -47,7 +48,7 @@ def main() -> None:
     parser.add_argument("--benchmark", type=pathlib.Path, required=True)
     parser.add_argument("--max-deg", type=float, default=20.0)
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--frames", type=int, default=None, help="only the first N test frames")
+    parser.add_argument("--frames", type=int, default=None, help="only the first N test frames (drives with --per-drive)")
     parser.add_argument("--out", type=pathlib.Path, default=None)
     parser.add_argument("--network-passes", type=int, default=2,
                         help="as calibrate's (its default with --refine); a row for every pass")
@@ -55,6 +56,9 @@ def main() -> None:
                         help="RefineConfig overrides, as calibrate's, e.g. search_deg=12")
     parser.add_argument("--mount", choices=("any", "pole", "vehicle"), default="any",
                         help="only cameras more (pole) or less (vehicle) than 3 m above their ground plane")
+    parser.add_argument("--per-drive", action="store_true",
+                        help="calibrate each drive's test frames together, as calibrate does a camera's frames, "
+                             "from the perturbation of its first frame (a pole camera stands still over its drive)")
     parser.add_argument("--pan-starts", type=float, nargs="*", default=[], metavar="DEG")
     parser.add_argument("--pan-axes", nargs="*", default=["ground"], choices=("none", "camera-y", "ground"),
                         help="with --pan-starts: one network+refine row per axis")
@@ -67,7 +71,12 @@ def main() -> None:
         raise SystemExit(f"no test frame of {args.benchmark} has a perturbation in {path}")
     if args.mount != "any":
         records = [record for record in records if (camera_height(record) > 3.0) == (args.mount == "pole")]
-    records = records[: args.frames]
+    frames_per_drive = json.loads((args.benchmark / "benchmark.json").read_text())["config"]["frames_per_scene"]
+    groups = {}
+    for record in records:
+        key = int(record.frame_id) // frames_per_drive if args.per_drive else record.frame_id
+        groups.setdefault(key, []).append(record)
+    groups = list(groups.values())[: args.frames]
     mesh = data_mesh()
     stage = restore_stage(args.run_dir / args.model, experiment_preset("cpu", 1, []))
     refine = override(RefineConfig(), args.refine_set)
@@ -81,9 +90,10 @@ def main() -> None:
     passes = ["network"] + [f"network pass {k}" for k in range(2, args.network_passes + 1)]
     corrections = {name: [] for name in ["initial", *passes, *methods]}  # C per frame; the truth is S^T
     truths = []
-    for record in tqdm(records, desc="test frames", unit="frame"):
-        start = np.asarray(euler_xyz_to_matrix(np.deg2rad(np.asarray(angles[record.frame_id], np.float32))), np.float64)
-        data = load_camera(record.frame_id, [record], stage.config, next(iter(methods.values())), mesh)
+    for group in tqdm(groups, desc="drives" if args.per_drive else "test frames"):
+        first = group[0].frame_id
+        start = np.asarray(euler_xyz_to_matrix(np.deg2rad(np.asarray(angles[first], np.float32))), np.float64)
+        data = load_camera(first, group, stage.config, next(iter(methods.values())), mesh)
         truths.append(start.T)
         corrections["initial"].append(np.eye(3))
         for label, method in methods.items():
@@ -96,12 +106,12 @@ def main() -> None:
     errors = {name: {key: np.asarray(value, np.float64) for key, value in
                      rotation_errors(quaternion(matrices), quaternion(truths)).items()}
               for name, matrices in corrections.items()}
-    print(f"{len(records)} test frames, +-{args.max_deg:g} deg")
+    print(f"{len(groups)} {'drives' if args.per_drive else 'test frames'}, +-{args.max_deg:g} deg")
     print(format_table([(name, summarize(values)) for name, values in errors.items()]))
     for name, values in errors.items():
         print(f"{name}: {np.mean(values['total'] <= 1.0):.0%} within 1 deg")
     if args.out is not None:
-        args.out.write_text(json.dumps({"frames": [r.frame_id for r in records],
+        args.out.write_text(json.dumps({"frames": [[r.frame_id for r in group] for group in groups],
                                         "errors_deg": {name: values["total"].tolist() for name, values in errors.items()}},
                                        indent=1))
 

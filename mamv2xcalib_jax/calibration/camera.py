@@ -64,10 +64,10 @@ class Method:
     (with the refinement and a cascade): the last pass's estimate also turned by +-each angle about
     ``pan_axis``, each a start of its own: the depth map shows pitch and roll against the ground,
     which a turn about the ground's normal leaves unchanged, and on real frames the networks leave
-    the start's pan nearly uncorrected. ``pan_axis``: "camera-y", the image's vertical, or
-    "ground", the normal of the ground plane fitted to the frames' points under that estimate
-    (``ground.fit_ground_plane``; the camera's y axis where no ground is found): the same for a
-    level camera, 20 deg apart on a pole camera pitched 20 deg down. ``alignment_gate``
+    the start's pan nearly uncorrected. ``pan_axis``: "ground", the normal of the ground plane
+    fitted to the frames' points under that estimate (``ground.fit_ground_plane``; the camera's y
+    axis where no ground is found), or "camera-y", the image's vertical: the same for a level
+    camera, 20 deg apart on a pole camera pitched 20 deg down. ``alignment_gate``
     (a cascade without the refinement): the network's answer is kept only if its alignment score
     beats the start's (module docstring)."""
 
@@ -77,7 +77,7 @@ class Method:
     network_passes: int = 1
     alignment_gate: bool = False
     pan_starts_deg: tuple[float, ...] = ()
-    pan_axis: str = "camera-y"
+    pan_axis: str = "ground"
 
     def __post_init__(self) -> None:
         if not self.stages and self.refine is None:

@@ -19,7 +19,7 @@ from mamv2xcalib_jax.commands.common import add_common_arguments, config_from_ar
 
 HELP = "estimate the rotation drift of the cameras in a data folder and write corrected extrinsics"
 # The networks leave a start's pan nearly uncorrected on real frames and the refinement reaches about
-# 9 deg, so the network's estimate turned by +-12 deg about the camera's y axis is refined too
+# 9 deg, so the network's estimate turned by +-12 deg about the ground's normal is refined too
 # (RESULTS.md, Round 19: +-20 deg trials within 1 deg 67 % -> 90 %, about 30 % more time).
 DEFAULT_PAN_STARTS_DEG = (12.0,)
 log = logging.getLogger("mamv2xcalib_jax.calibrate")
@@ -41,14 +41,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "pass's estimate is also a refinement start (default: 2 with the refinement, 1 without)")
     parser.add_argument("--pan-starts", type=float, nargs="*", default=None, metavar="DEG",
                         help="with --models and the refinement: also refine from the network's last estimate turned "
-                             "about the camera's y axis (a pan; --pan-axis) by +-each angle; each costs one refinement "
+                             "about the ground's normal (a pan; --pan-axis) by +-each angle; each costs one refinement "
                              "(default: "
                              f"{' '.join(f'{a:g}' for a in DEFAULT_PAN_STARTS_DEG)}; --pan-starts alone: none)")
-    parser.add_argument("--pan-axis", default="camera-y", choices=("ground", "camera-y"),
-                        help="what the pan starts turn about: the camera's y axis (default), or the normal of the "
-                             "ground plane fitted to the LiDAR points under the network's estimate (the camera's y "
-                             "axis where none is found), the turn a depth map cannot see (the same for a level "
-                             "camera, 20 deg apart on a pole camera pitched 20 deg down)")
+    parser.add_argument("--pan-axis", default="ground", choices=("ground", "camera-y"),
+                        help="what the pan starts turn about: the normal of the ground plane fitted to the LiDAR "
+                             "points under the network's estimate (default; the camera's y axis where none is found), "
+                             "the turn a depth map cannot see, or the camera's y axis (the same for a level camera, "
+                             "20 deg apart on a pole camera pitched 20 deg down)")
     parser.add_argument("--mirror-average", action=argparse.BooleanOptionalAction, default=True,
                         help="run each network also on the left-right mirrored frame and average the two estimates "
                              "(default; --no-mirror-average: the network on the frame alone)")
