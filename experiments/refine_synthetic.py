@@ -39,6 +39,7 @@ from mamv2xcalib_jax.metrics import format_table, rotation_errors, summarize
 from mamv2xcalib_jax.readers import load_frames
 from mamv2xcalib_jax.readers.pointcloud import read_point_cloud
 from mamv2xcalib_jax.refinement import RefineConfig
+from mamv2xcalib_jax.visualize import lidar_to_camera_points
 
 
 def main() -> None:
@@ -118,8 +119,7 @@ def main() -> None:
 
 def camera_height(record) -> float:
     """The camera's height (m) above the ground plane of its cloud under the record's extrinsic."""
-    T = record.lidar_to_camera
-    plane = fit_ground_plane(read_point_cloud(record.pointcloud_path)[:, :3] @ T[:3, :3].T + T[:3, 3])
+    plane = fit_ground_plane(lidar_to_camera_points(read_point_cloud(record.pointcloud_path), record.lidar_to_camera))
     return float("nan") if plane is None else plane.height
 
 

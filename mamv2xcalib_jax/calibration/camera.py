@@ -43,6 +43,7 @@ from mamv2xcalib_jax.readers import DataError, FrameRecord
 from mamv2xcalib_jax.readers.calibration import corrected_extrinsic
 from mamv2xcalib_jax.refinement import (CameraFrame, CameraScene, RefineConfig, RefinementResult, alignment_score,
                                         frame_from_record, prepare_refinement, refine_rotation)
+from mamv2xcalib_jax.visualize import lidar_to_camera_points
 
 log = logging.getLogger(__name__)
 
@@ -227,7 +228,7 @@ def cascade_passes(data: CameraData, method: Method, mesh: Mesh | None, start: n
 
 
 def _refinement_starts(method: Method, passes: list[Calibration], separation_deg: float,
-                       pan_axis: np.ndarray | None = None) -> dict[str, np.ndarray]:
+                       pan_axis: np.ndarray | None) -> dict[str, np.ndarray]:
     """Label -> start correction [3, 3] of each refinement: each pass's estimate (or the start
     without a cascade), the last one turned about ``pan_axis`` [3] by each of
     ``method.pan_starts_deg``, then the start itself with ``refine_start="both"``; a start within
@@ -251,8 +252,8 @@ def pan_axis_of(frames: Sequence[CameraFrame], method: Method) -> tuple[np.ndarr
     came from: the ground plane's normal fitted to all frames' points (``method.pan_axis="ground"``)
     or, without one found or asked for, the camera's y axis ("camera-y")."""
     if method.pan_axis == "ground":
-        points = [frame.points[:: max(1, len(frame.points) // 20000), :3] @ frame.lidar_to_camera[:3, :3].T
-                  + frame.lidar_to_camera[:3, 3] for frame in frames]
+        points = [lidar_to_camera_points(frame.points[:: max(1, len(frame.points) // 20000)], frame.lidar_to_camera)
+                  for frame in frames]
         plane = fit_ground_plane(np.concatenate(points)) if points else None
         if plane is not None:
             return plane.normal, "ground"

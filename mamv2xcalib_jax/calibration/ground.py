@@ -40,8 +40,8 @@ def fit_ground_plane(points: np.ndarray, up: np.ndarray = CAMERA_UP, max_tilt_de
 
     points: [N, 3] (or [N, >3], the first three used) in the camera frame, the camera at the origin;
     up: [3] the camera frame's guess of up (default: the image's up, -y). Only points in front of
-    the camera (z > 0) within ``max_range_m`` are candidates, at most ``max_points`` of them (an even
-    stride). Deterministic for a seed. Returns None when fewer than ``min_inliers`` points lie on
+    the camera (z > 0) within ``max_range_m`` are candidates, thinned by an even stride to fewer
+    than twice ``max_points``. Deterministic for a seed. Returns None when fewer than ``min_inliers`` points lie on
     the best plane (no ground in view, or too few points).
     """
     xyz = np.asarray(points, np.float64)
