@@ -248,6 +248,35 @@ def test_pole_ranges_move_the_camera_and_keep_the_layout():
         np.testing.assert_array_equal(scene.static.box_centre, v1.static.box_centre)  # same draws, same city
 
 
+def test_layout_ranges_widen_the_roads_and_set_the_buildings_back():
+    config = dataclasses.replace(V1_TINY, scenes=4, domain=DomainConfig(lanes_per_direction=(3, 4), building_setback_m=(30.0, 40.0)))
+    for s in range(config.scenes):
+        scene = writer.benchmark_scene(config, s)
+        assert all(3 <= lanes <= 4 for lanes in scene.lanes)
+        np.testing.assert_allclose(scene.half_widths, np.array(scene.lanes) * sc.LANE_WIDTH + sc.SHOULDER)
+        buildings = scene.material[scene.static.box_object] == sc.BUILDING
+        centre, half = scene.static.box_centre[buildings], scene.static.box_half[buildings]
+        assert len(centre) > 0
+        # Each building faces one of the roads: its near face lies 30-40 m behind that road's sidewalk.
+        near_face = np.abs(centre[:, :2]) - half[:, :2]  # distance from road B's (x) and road A's (y) centre lines
+        behind_a = near_face[:, 1] - (scene.half_widths[0] + sc.SIDEWALK)
+        behind_b = near_face[:, 0] - (scene.half_widths[1] + sc.SIDEWALK)
+        facing = np.where(np.abs(behind_a - 35.0) <= 5.0 + 1e-9, behind_a, behind_b)
+        assert np.all((facing >= 30.0 - 1e-9) & (facing <= 40.0 + 1e-9))
+
+
+def test_building_setback_moves_only_the_buildings_away_from_the_road():
+    v1 = writer.benchmark_scene(V1_TINY, 1)
+    config = dataclasses.replace(V1_TINY, domain=DomainConfig(building_setback_m=(20.0, 26.0)))
+    scene = writer.benchmark_scene(config, 1)  # the same draws: the buildings 18 m farther back, all else in place
+    buildings = v1.material[v1.static.box_object] == sc.BUILDING
+    assert np.array_equal(scene.material, v1.material) and scene.lanes == v1.lanes and buildings.sum() > 0
+    np.testing.assert_array_equal(scene.static.box_centre[~buildings], v1.static.box_centre[~buildings])
+    np.testing.assert_allclose(scene.static.box_half, v1.static.box_half, atol=1e-9)
+    moved = np.abs(scene.static.box_centre[buildings, :2]) - np.abs(v1.static.box_centre[buildings, :2])
+    np.testing.assert_allclose(np.sort(moved, axis=1), np.tile([0.0, 18.0], (int(buildings.sum()), 1)), atol=1e-9)
+
+
 def test_vehicle_camera_rides_on_the_roof_looking_forward():
     domain = DomainConfig(vehicle_camera_fraction=1.0, vehicle_camera_height=(1.7, 1.8), vehicle_camera_pitch_deg=(2.0, 3.0),
                           vehicle_camera_yaw_deg=4.0)
@@ -482,6 +511,12 @@ def test_domain_config_rejects_bad_values():
         DomainConfig(fog_fraction=1.5)
     with pytest.raises(ValueError, match="pole_height"):
         DomainConfig(pole_height=(9.0, 5.0))
+    with pytest.raises(ValueError, match="lanes_per_direction"):
+        DomainConfig(lanes_per_direction=(0, 2))
+    with pytest.raises(ValueError, match="lanes_per_direction"):
+        DomainConfig(lanes_per_direction=(3, 2))
+    with pytest.raises(ValueError, match="building_setback_m"):
+        DomainConfig(building_setback_m=(-1.0, 5.0))
     with pytest.raises(ValueError, match="dusk_fraction"):
         DomainConfig(dusk_fraction=0.6, overcast_fraction=0.6)
     with pytest.raises(ValueError, match="inside the ego vehicle"):

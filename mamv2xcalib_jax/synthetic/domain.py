@@ -62,6 +62,9 @@ class DomainConfig:
     World: randomised_fraction: the share of scenes drawn from this domain; the others keep the
       v1 world (``DomainConfig()``: its camera, mount, LiDAR, light and sensor) at the
       benchmark's size, the same scene as in a v1 benchmark of that seed and size.
+      lanes_per_direction: (fewest, most) lanes each way on either road (v1: 1-2);
+      building_setback_m: how far the buildings stand back from the sidewalk (v1: 2-8 m, a street
+      canyon; tens of metres: an arterial road through open ground, more of the sky in view).
 
     Cameras: cameras: the camera models to draw from (() keeps v1's DAIR-like K at the
       benchmark's size). With models, each scene's image is rendered at that model's aspect with
@@ -98,6 +101,8 @@ class DomainConfig:
       frame's JPEG quality is uniform in [jpeg_quality_min, BenchmarkConfig.jpeg_quality].
     """
 
+    lanes_per_direction: tuple[int, int] = (1, 2)
+    building_setback_m: tuple[float, float] = (2.0, 8.0)
     cameras: tuple[CameraModel, ...] = ()
     principal_offset: float = 0.0
     pixel_aspect_jitter: float = 0.0
@@ -144,6 +149,12 @@ class DomainConfig:
             value = getattr(self, field.name)
             if isinstance(value, tuple) and len(value) == 2 and all(isinstance(v, float) for v in value) and value[0] > value[1]:
                 raise ValueError(f"DomainConfig.{field.name} must be a (low, high) range, got {value}")
+        fewest, most = self.lanes_per_direction
+        if not 1 <= fewest <= most <= 6:
+            raise ValueError(f"DomainConfig.lanes_per_direction must be (fewest, most) with 1 <= fewest <= most <= 6, "
+                             f"got {self.lanes_per_direction}")
+        if self.building_setback_m[0] < 0:
+            raise ValueError(f"DomainConfig.building_setback_m must be >= 0, got {self.building_setback_m}")
         if not 0.0 <= self.mount_rotation_deg <= 90.0:
             raise ValueError(f"DomainConfig.mount_rotation_deg must be in [0, 90], got {self.mount_rotation_deg}")
         if min(self.exposure + self.noise_scale + self.fog_visibility_m) <= 0:

@@ -304,13 +304,15 @@ def _static_car(builder: _Builder, rng: np.random.Generator, x: float, y: float,
     builder.boxes.extend(zip(g.box_centre, g.box_half, g.box_yaw, g.box_object))
 
 
-def _buildings(builder: _Builder, rng: np.random.Generator, sx: float, sy: float, along: float, across: float, swap: bool) -> None:
+def _buildings(builder: _Builder, rng: np.random.Generator, sx: float, sy: float, along: float, across: float, swap: bool,
+               setback_m: tuple[float, float]) -> None:
     """A row of buildings in the quadrant (sx, sy) facing a road. ``along`` is where the row starts
-    (distance from the crossing road's centre), ``across`` the kerb distance of the facing road."""
+    (distance from the crossing road's centre), ``across`` the kerb distance of the facing road;
+    each building stands back from the sidewalk by a distance uniform in ``setback_m``."""
     s = along
     while s < 140:
         width, depth, height = rng.uniform(10, 26), rng.uniform(10, 20), rng.uniform(6, 32)
-        setback = across + SIDEWALK + rng.uniform(2, 8)
+        setback = across + SIDEWALK + rng.uniform(*setback_m)
         a0, a1 = s, s + width
         b0, b1 = setback, setback + depth
         if swap:
@@ -363,7 +365,8 @@ def _street_furniture(builder: _Builder, rng: np.random.Generator, half_width: f
 
 def build_scene(rng: np.random.Generator, height: int, width: int, frames: int, night: bool,
                 pole_height: tuple[float, float] = (5.0, 8.0), pole_pitch_deg: tuple[float, float] = (10.0, 25.0),
-                sun_elevation_deg: tuple[float, float] = (25.0, 65.0)) -> Scene:
+                sun_elevation_deg: tuple[float, float] = (25.0, 65.0), lanes_per_direction: tuple[int, int] = (1, 2),
+                building_setback_m: tuple[float, float] = (2.0, 8.0)) -> Scene:
     """A random intersection with a roadside camera and an ego drive of ``frames`` frames.
 
     Args:
@@ -372,11 +375,14 @@ def build_scene(rng: np.random.Generator, height: int, width: int, frames: int, 
       frames: length of the drive; the vehicle passes the camera's view centre at the middle frame.
       night: night lighting (street lights, lit windows, no sun).
       pole_height, pole_pitch_deg: ranges of the camera's height above the pavement (m) and of
-        its pitch below the horizon; sun_elevation_deg: range of the day sun's elevation. The
-        defaults are the v1 benchmark's; other bounds draw the same random numbers, so the rest
-        of the scene keeps its layout.
+        its pitch below the horizon; sun_elevation_deg: range of the day sun's elevation;
+        lanes_per_direction: (fewest, most) lanes each way on either road; building_setback_m:
+        range of the buildings' distance behind the sidewalk. The defaults are the v1 benchmark's;
+        other bounds draw as many random numbers (but for the lanes, whose count sets how many
+        cars are drawn), so the rest of the scene keeps its layout.
     """
-    lanes = (int(rng.integers(1, 3)), int(rng.integers(1, 3)))
+    fewest, most = lanes_per_direction
+    lanes = (int(rng.integers(fewest, most + 1)), int(rng.integers(fewest, most + 1)))
     half = (lanes[0] * LANE_WIDTH + SHOULDER, lanes[1] * LANE_WIDTH + SHOULDER)
     hw_a, hw_b = half
     b = _Builder()
@@ -385,8 +391,8 @@ def build_scene(rng: np.random.Generator, height: int, width: int, frames: int, 
             x0, x1 = sorted((sx * hw_b, sx * (hw_b + 250)))
             y0, y1 = sorted((sy * hw_a, sy * (hw_a + 250)))
             b.box((x0, y0, 0.0), (x1, y1, KERB_HEIGHT), 0.0, BLOCK, (0.55, 0.55, 0.53), 1.0, rng.uniform())
-            _buildings(b, rng, sx, sy, hw_b + rng.uniform(4, 10), hw_a, swap=False)
-            _buildings(b, rng, sx, sy, hw_a + 45 + rng.uniform(0, 10), hw_b, swap=True)
+            _buildings(b, rng, sx, sy, hw_b + rng.uniform(4, 10), hw_a, swap=False, setback_m=building_setback_m)
+            _buildings(b, rng, sx, sy, hw_a + 45 + rng.uniform(0, 10), hw_b, swap=True, setback_m=building_setback_m)
     lamps: list = []
     _street_furniture(b, rng, hw_a, hw_b, True, lamps)
     _street_furniture(b, rng, hw_b, hw_a, False, lamps)

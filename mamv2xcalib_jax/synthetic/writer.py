@@ -70,7 +70,8 @@ def benchmark_scene(config: BenchmarkConfig, index: int) -> sc.Scene:
     night = bool(_rng(config, _NIGHT, index).uniform() < config.night_fraction)
     domain = scene_domain(config, index)
     scene = sc.build_scene(_rng(config, _SCENE, index), config.height, config.width, config.frames_per_scene, night,
-                           domain.pole_height, domain.pole_pitch_deg, domain.sun_elevation_deg)
+                           domain.pole_height, domain.pole_pitch_deg, domain.sun_elevation_deg,
+                           domain.lanes_per_direction, domain.building_setback_m)
     return randomise_scene(scene, domain, config.width * config.height, np.random.SeedSequence([config.seed, _DOMAIN, index]))
 
 
