@@ -4,8 +4,8 @@ VENV := .venv
 BIN := $(VENV)/bin
 PRESET ?= cpu
 DATA ?=
-# The synthetic benchmark used without DATA: empty for the default (the randomised world at 320 drives), or a
-# named one: v1, randomised, randomised_mounts, mixed (mamv2xcalib_jax/synthetic/config.py).
+# The synthetic benchmark used without DATA: empty for the default (the open world at 320 drives), or a
+# named one: v1, randomised, randomised_mounts, mixed, open (mamv2xcalib_jax/synthetic/config.py).
 BENCHMARK ?=
 RUN_DIR ?= runs/$(PRESET)
 ARGS ?=

@@ -121,13 +121,17 @@ def test_a_domain_field_at_its_default_keeps_a_cache_valid_and_its_name(tmp_path
     (tmp_path / "benchmark.json").write_text(json.dumps(record))
     assert writer.is_complete(tmp_path, config)
     assert not writer.is_complete(tmp_path, dataclasses.replace(config, domain=dataclasses.replace(DOMAIN, randomised_fraction=0.5)))
-    names = {name: default_benchmark_dir(tmp_path, benchmark_preset(name)).name for name in ("randomised", "randomised_mounts", "mixed")}
+    names = {name: default_benchmark_dir(tmp_path, benchmark_preset(name)).name for name in ("randomised", "randomised_mounts", "mixed", "open")}
     assert names == {"randomised": "synthetic_v1_seed0_80x8_400x225_b50ef409ed",
                      "randomised_mounts": "synthetic_v1_seed0_80x8_400x225_f128ee8f50",
-                     "mixed": "synthetic_v1_seed0_80x8_400x225_f5797bc26a"}
-    # The default: the randomised world at 320 drives, in the folder of `--benchmark randomised --benchmark-set scenes=320`.
-    assert DEFAULT_BENCHMARK == dataclasses.replace(benchmark_preset("randomised"), scenes=320)
-    assert default_benchmark_dir(tmp_path).name == "synthetic_v1_seed0_320x8_400x225_b50ef409ed"
+                     "mixed": "synthetic_v1_seed0_80x8_400x225_f5797bc26a",
+                     "open": "synthetic_v1_seed0_80x8_400x225_6faac076f9"}
+    # The default: the open world at 320 drives, in the folder of `--benchmark open --benchmark-set scenes=320`,
+    # which is the randomised world's with the layout fields widened.
+    assert DEFAULT_BENCHMARK == dataclasses.replace(benchmark_preset("open"), scenes=320)
+    assert benchmark_preset("open") == dataclasses.replace(benchmark_preset("randomised"), domain=dataclasses.replace(
+        benchmark_preset("randomised").domain, lanes_per_direction=(1, 4), building_setback_m=(2.0, 50.0)))
+    assert default_benchmark_dir(tmp_path).name == "synthetic_v1_seed0_320x8_400x225_6faac076f9"
 
 
 def test_parallel_generation_writes_the_same_files(tmp_path):

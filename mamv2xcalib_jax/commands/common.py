@@ -26,7 +26,7 @@ def add_common_arguments(parser: argparse.ArgumentParser) -> None:
                         help="where the default synthetic benchmark is generated and cached")
     parser.add_argument("--benchmark", default=None, choices=sorted(BENCHMARK_PRESETS),
                         help="without --data: the named synthetic benchmark (generated once into --cache-dir); "
-                             "default: the randomised world at 320 drives (synthetic.config.DEFAULT_BENCHMARK)")
+                             "default: the open world at 320 drives (synthetic.config.DEFAULT_BENCHMARK)")
     parser.add_argument("--benchmark-set", nargs="*", default=[], metavar="FIELD=VALUE",
                         help="without --data: benchmark overrides, e.g. scenes=320 domain.fog_fraction=0.3")
     parser.add_argument("--run-dir", type=Path, default=Path("runs/cpu"), help="folder of the run's models")

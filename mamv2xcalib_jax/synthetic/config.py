@@ -3,8 +3,10 @@
 ``benchmark_preset("v1")`` is the default benchmark of Rounds 1-10 (80 drives, one kind of camera);
 ``benchmark_preset("randomised")`` keeps its counts and draws the domain (synthetic.domain) at a
 smaller render size (the cpu network sees 64x128; see experiments/domain_randomisation.md);
-``benchmark_preset("mixed")`` draws half of its scenes from each world. ``DEFAULT_BENCHMARK``,
-what ``make train-stage1`` trains on, is the randomised world at 320 drives.
+``benchmark_preset("mixed")`` draws half of its scenes from each world; ``benchmark_preset("open")``
+is the randomised world with wider roads and the buildings set back up to 50 m, open sky above the
+road as on real arterial roads. ``DEFAULT_BENCHMARK``, what ``make train-stage1`` trains on, is the
+open world at 320 drives (the randomised world at 320 drives until Round 21).
 """
 
 from __future__ import annotations
@@ -69,18 +71,28 @@ def _mixed() -> BenchmarkConfig:
     return dataclasses.replace(_randomised(), domain=dataclasses.replace(RANDOMISED_DOMAIN, randomised_fraction=0.5))
 
 
-BENCHMARK_PRESETS = {"v1": _v1, "randomised": _randomised, "randomised_mounts": _randomised_mounts, "mixed": _mixed}
+def _open() -> BenchmarkConfig:
+    """The randomised world on wider roads (1-4 lanes each way) with the buildings 2-50 m behind the
+    sidewalk: more open sky and distant, low skylines above the horizon, where the street canyon of
+    the randomised world puts a wall (the real frames' bias came from the image above the horizon;
+    RESULTS.md, Round 21)."""
+    return dataclasses.replace(_randomised(), domain=dataclasses.replace(
+        RANDOMISED_DOMAIN, lanes_per_direction=(1, 4), building_setback_m=(2.0, 50.0)))
+
+
+BENCHMARK_PRESETS = {"v1": _v1, "randomised": _randomised, "randomised_mounts": _randomised_mounts, "mixed": _mixed,
+                     "open": _open}
 
 
 def benchmark_preset(name: str) -> BenchmarkConfig:
-    """The named benchmark (``BENCHMARK_PRESETS``): "v1" (the default of Rounds 1-10), "randomised",
-    "randomised_mounts" or "mixed"."""
+    """The named benchmark (``BENCHMARK_PRESETS``): "v1" (the default of Rounds 1-10), "randomised"
+    (Rounds 11-20), "randomised_mounts", "mixed" or "open"."""
     if name not in BENCHMARK_PRESETS:
         raise KeyError(f"unknown benchmark {name!r}; choose from {', '.join(BENCHMARK_PRESETS)}")
     return BENCHMARK_PRESETS[name]()
 
 
 # What `make train-stage1` trains on and `make eval` tests on without --data or --benchmark: the
-# randomised world at 320 drives, the world whose networks moved the real frames most (RESULTS.md,
-# Rounds 10 and 11); generated in about 12 minutes on a 2-core CPU, once.
-DEFAULT_BENCHMARK = dataclasses.replace(_randomised(), scenes=320)
+# open world at 320 drives, the world whose network moved the real frames most (RESULTS.md,
+# Round 21); generated once into the cache (its time on a 2-core CPU: RESULTS.md, Round 21).
+DEFAULT_BENCHMARK = dataclasses.replace(_open(), scenes=320)
