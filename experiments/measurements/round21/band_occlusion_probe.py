@@ -16,11 +16,10 @@ import argparse
 import json
 import pathlib
 
-import cv2
 import numpy as np
+from prior_probe import correction_deg, first_frame_per_camera  # this folder's probe, on sys.path as the script's own
 
 from mamv2xcalib_jax.calibration.camera import Method, load_camera
-from mamv2xcalib_jax.calibration.network_estimate import calibrate
 from mamv2xcalib_jax.devices import data_mesh
 from mamv2xcalib_jax.experiment import experiment_preset
 from mamv2xcalib_jax.inference import restore_stage
@@ -29,9 +28,7 @@ from mamv2xcalib_jax.readers import load_frames
 
 def pitch_answer_deg(stage, mesh, batch: dict, image: np.ndarray) -> float:
     """The x component (deg) of the network's correction rotation vector with ``image`` [B, H, W, 3]."""
-    correction = calibrate((stage,), [{**batch, "image": image}], mesh).correction
-    vector, _ = cv2.Rodrigues(np.asarray(correction, np.float64))
-    return float(np.degrees(vector[0, 0]))
+    return correction_deg(stage, mesh, [{**batch, "image": image}])[0]
 
 
 def band_answers(stage, mesh, record, band: int) -> dict:
@@ -62,7 +59,7 @@ def main() -> None:
     args = parser.parse_args()
     mesh = data_mesh()
     stage = restore_stage(args.run_dir / args.model, experiment_preset("cpu", 1, []))
-    real = list({r.camera_name: r for r in reversed(load_frames(args.real, None))}.values())
+    real = first_frame_per_camera(args.real)
     rows = json.loads(args.prior.read_text())["rows"]
     level = [r["frame"] for r in rows if r["source"] == "synthetic" and r["height_m"] < 3.0 and abs(r["pitch_down_deg"]) < 1.5]
     test = {r.frame_id: r for r in load_frames(args.benchmark, "test")}

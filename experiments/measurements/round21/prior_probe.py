@@ -42,14 +42,23 @@ def mount_angles(record) -> tuple[float, float, float] | None:
     return plane.height, float(np.degrees(-np.arcsin(up[2]))), float(np.degrees(np.arctan2(up[0], -up[1])))
 
 
+def first_frame_per_camera(folder: pathlib.Path) -> list:
+    """Each camera's first frame record of a frame folder (readers.load_frames)."""
+    return list({r.camera_name: r for r in reversed(load_frames(folder, None))}.values())
+
+
+def correction_deg(stage, mesh, batches: list[dict]) -> list[float]:
+    """The network's correction for a camera's batches (one view, one pass), a rotation vector [3] in degrees."""
+    correction = calibrate((stage,), batches, mesh).correction
+    vector, _ = cv2.Rodrigues(np.asarray(correction, np.float64))
+    return np.degrees(vector.ravel()).tolist()
+
+
 def answer_deg(stage, mesh, record, blank: bool) -> list[float]:
     """The network's correction from the record's extrinsic, a rotation vector [3] in degrees; ``blank``:
     with the image zeroed after normalisation (the ImageNet mean colour)."""
     data = load_camera(record.camera_name, [record], stage.config, Method((stage,), None), mesh)
-    batches = [{**b, "image": np.zeros_like(b["image"])} if blank else b for b in data.batches]
-    correction = calibrate((stage,), batches, mesh).correction
-    vector, _ = cv2.Rodrigues(np.asarray(correction, np.float64))
-    return np.degrees(vector.ravel()).tolist()
+    return correction_deg(stage, mesh, [{**b, "image": np.zeros_like(b["image"])} if blank else b for b in data.batches])
 
 
 def fit(rows: list[dict]) -> dict:
@@ -79,7 +88,7 @@ def main() -> None:
     stage = restore_stage(args.run_dir / args.model, experiment_preset("cpu", 1, []))
     test = load_frames(args.benchmark, "test")
     chosen = test[:: max(1, len(test) // args.frames)][: args.frames]
-    real = [] if args.real is None else list({r.camera_name: r for r in reversed(load_frames(args.real, None))}.values())
+    real = [] if args.real is None else first_frame_per_camera(args.real)
     rows = []
     for source, records in (("synthetic", chosen), ("real", real)):
         for record in tqdm(records, desc=source, unit="frame"):
