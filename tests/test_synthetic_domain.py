@@ -121,17 +121,20 @@ def test_a_domain_field_at_its_default_keeps_a_cache_valid_and_its_name(tmp_path
     (tmp_path / "benchmark.json").write_text(json.dumps(record))
     assert writer.is_complete(tmp_path, config)
     assert not writer.is_complete(tmp_path, dataclasses.replace(config, domain=dataclasses.replace(DOMAIN, randomised_fraction=0.5)))
-    names = {name: default_benchmark_dir(tmp_path, benchmark_preset(name)).name for name in ("randomised", "randomised_mounts", "mixed", "open")}
+    names = {name: default_benchmark_dir(tmp_path, benchmark_preset(name)).name for name in ("randomised", "randomised_mounts", "mixed", "open", "arterial")}
     assert names == {"randomised": "synthetic_v1_seed0_80x8_400x225_b50ef409ed",
                      "randomised_mounts": "synthetic_v1_seed0_80x8_400x225_f128ee8f50",
                      "mixed": "synthetic_v1_seed0_80x8_400x225_f5797bc26a",
-                     "open": "synthetic_v1_seed0_80x8_400x225_6faac076f9"}
+                     "open": "synthetic_v1_seed0_80x8_400x225_6faac076f9",
+                     "arterial": "synthetic_v1_seed0_80x8_400x225_ccfc5717fa"}
     # The default: the open world at 320 drives, in the folder of `--benchmark open --benchmark-set scenes=320`,
     # which is the randomised world's with the layout fields widened.
     assert DEFAULT_BENCHMARK == dataclasses.replace(benchmark_preset("open"), scenes=320)
     assert benchmark_preset("open") == dataclasses.replace(benchmark_preset("randomised"), domain=dataclasses.replace(
         benchmark_preset("randomised").domain, lanes_per_direction=(1, 4), building_setback_m=(2.0, 50.0)))
     assert default_benchmark_dir(tmp_path).name == "synthetic_v1_seed0_320x8_400x225_6faac076f9"
+    assert benchmark_preset("arterial") == dataclasses.replace(benchmark_preset("open"), domain=dataclasses.replace(
+        benchmark_preset("open").domain, gantry_fraction=0.6, tree_row_fraction=0.5, skyline_fraction=0.6))
 
 
 def test_parallel_generation_writes_the_same_files(tmp_path):
@@ -279,6 +282,92 @@ def test_building_setback_moves_only_the_buildings_away_from_the_road():
     np.testing.assert_allclose(scene.static.box_half, v1.static.box_half, atol=1e-9)
     moved = np.abs(scene.static.box_centre[buildings, :2]) - np.abs(v1.static.box_centre[buildings, :2])
     np.testing.assert_allclose(np.sort(moved, axis=1), np.tile([0.0, 18.0], (int(buildings.sum()), 1)), atol=1e-9)
+
+
+STRUCTURES = ("gantry_fraction", "tree_row_fraction", "skyline_fraction")
+
+
+def added_primitives(scene: sc.Scene, base: sc.Scene) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """Per kind (box, cyl, ell): (centre or base [n, 3], extent [n, 3] or radius/height, object ids) of the primitives
+    ``scene`` has and ``base`` has not (the structures number their objects after the scene's)."""
+    first = len(base.material)
+    g = scene.static
+    out = {}
+    for kind, centre, extent, obj in (("box", g.box_centre, g.box_half, g.box_object),
+                                      ("cyl", g.cyl_base, np.stack([g.cyl_radius, g.cyl_radius, g.cyl_height], 1), g.cyl_object),
+                                      ("ell", g.ell_centre, g.ell_radii, g.ell_object)):
+        new = obj >= first
+        out[kind] = (centre[new], extent[new], obj[new])
+    return out
+
+
+@pytest.mark.parametrize("field", STRUCTURES)
+def test_each_structure_adds_objects_of_its_own_after_the_scene(field):
+    config = dataclasses.replace(V1_TINY, scenes=3)
+    for s in range(config.scenes):
+        base = writer.benchmark_scene(config, s)
+        scene = writer.benchmark_scene(dataclasses.replace(config, domain=DomainConfig(**{field: 1.0})), s)
+        first = len(base.material)
+        # The scene is kept: its objects, their attributes and primitives, and every sensor.
+        np.testing.assert_array_equal(scene.material[:first], base.material)
+        np.testing.assert_array_equal(scene.colour[:first], base.colour)
+        np.testing.assert_array_equal(scene.static.box_centre[: len(base.static.box_centre)], base.static.box_centre)
+        np.testing.assert_array_equal(scene.camera_to_map, base.camera_to_map)
+        added = added_primitives(scene, base)
+        ids = np.concatenate([a[2] for a in added.values()])
+        assert len(ids) > 0 and len(scene.material) == ids.max() + 1 and set(ids) == set(range(first, len(scene.material)))
+        materials = set(scene.material[first:].tolist())
+        position, heading = sc.camera_pose(scene, 0.0)[:2, 3], sc.camera_pose(scene, 0.0)[:2, 2]
+        heading = heading / np.linalg.norm(heading)
+        half_a, half_b = scene.half_widths
+        if field == "skyline_fraction":  # far buildings only
+            centre, half, _ = added["box"]
+            assert materials == {sc.BUILDING} and len(centre) >= 30
+            assert np.all(np.linalg.norm(centre[:, :2], axis=1) >= 260.0) and np.all(centre[:, 2] - half[:, 2] == 0.0)
+        elif field == "tree_row_fraction":  # trunks, crowns and hedges behind the sidewalks, none in the camera's way
+            assert materials <= {sc.TRUNK, sc.FOLIAGE}
+            for centre in (added["cyl"][0], added["ell"][0]):
+                assert not any(sc.blocks_view(c, position, heading) for c in centre)
+                beside_a = np.abs(centre[:, 1]) >= half_a + sc.SIDEWALK
+                beside_b = np.abs(centre[:, 0]) >= half_b + sc.SIDEWALK
+                assert np.all(beside_a | beside_b)
+        else:  # poles beside the roads; over the lanes, nothing lower than 4 m
+            assert materials <= {sc.POLE, sc.SIGN}
+            base_xy = added["cyl"][0][:, :2]
+            assert len(base_xy) > 0 and np.all((np.abs(base_xy[:, 1]) > half_a) | (np.abs(base_xy[:, 0]) > half_b))
+            centre, half, _ = added["box"]
+            over_lanes = (np.abs(centre[:, 1]) < half_a) | (np.abs(centre[:, 0]) < half_b)
+            assert np.all(centre[over_lanes, 2] - half[over_lanes, 2] > 4.0)
+
+
+def test_structures_draw_from_streams_of_their_own():
+    """Turning one kind on changes no draw of another: all three on add exactly the primitives of
+    each on alone; all off leave the scene as it was."""
+    config = dataclasses.replace(V1_TINY, scenes=1)
+    base = writer.benchmark_scene(config, 0)
+    scene_with = lambda **f: writer.benchmark_scene(dataclasses.replace(config, domain=DomainConfig(**f)), 0)
+    assert scene_with(**{f: 0.0 for f in STRUCTURES}) is not None
+    np.testing.assert_array_equal(scene_with().material, base.material)
+    alone = [added_primitives(scene_with(**{f: 1.0}), base) for f in STRUCTURES]
+    together = added_primitives(scene_with(**{f: 1.0 for f in STRUCTURES}), base)
+    for kind in ("box", "cyl", "ell"):
+        expected = np.concatenate([a[kind][0] for a in alone])
+        np.testing.assert_allclose(np.sort(together[kind][0], axis=0), np.sort(expected, axis=0))
+
+
+def test_structures_are_seen_by_camera_and_lidar():
+    """The structures are part of the scene both sensors see: they change the upper half of a
+    vehicle camera's image more than the lower, and the LiDAR gets more returns above its own height."""
+    config = dataclasses.replace(V1_TINY, scenes=1, domain=DomainConfig(cameras=(CAMERA_MODELS[1],), vehicle_camera_fraction=1.0))
+    base = writer.benchmark_scene(config, 0)
+    full = writer.benchmark_scene(dataclasses.replace(config, domain=dataclasses.replace(
+        config.domain, **{f: 1.0 for f in STRUCTURES})), 0)
+    changed = np.abs(rendered(full) - rendered(base)).mean(axis=(1, 2))
+    upper, lower = changed[: len(changed) // 2].mean(), changed[len(changed) // 2 :].mean()
+    assert upper > 2.0 and upper > lower
+    lidar = LidarConfig(beams=32, azimuth_steps=720)
+    high = [int((scan(s, lidar, 0.0, np.random.default_rng(0))[:, 2] > 1.0).sum()) for s in (base, full)]
+    assert high[1] > high[0] + 50
 
 
 def test_vehicle_camera_rides_on_the_roof_looking_forward():

@@ -80,13 +80,22 @@ def _open() -> BenchmarkConfig:
         RANDOMISED_DOMAIN, lanes_per_direction=(1, 4), building_setback_m=(2.0, 50.0)))
 
 
+def _arterial() -> BenchmarkConfig:
+    """The open world with what stands along real arterial roads (synthetic.structures): signal mast
+    arms and sign gantries over the lanes in 60 % of the scenes, rows of trees and hedges behind the
+    sidewalks in 50 %, a distant skyline on the horizon in 60 %."""
+    open_world = _open()
+    return dataclasses.replace(open_world, domain=dataclasses.replace(
+        open_world.domain, gantry_fraction=0.6, tree_row_fraction=0.5, skyline_fraction=0.6))
+
+
 BENCHMARK_PRESETS = {"v1": _v1, "randomised": _randomised, "randomised_mounts": _randomised_mounts, "mixed": _mixed,
-                     "open": _open}
+                     "open": _open, "arterial": _arterial}
 
 
 def benchmark_preset(name: str) -> BenchmarkConfig:
     """The named benchmark (``BENCHMARK_PRESETS``): "v1" (the default of Rounds 1-10), "randomised"
-    (Rounds 11-20), "randomised_mounts", "mixed" or "open"."""
+    (Rounds 11-20), "randomised_mounts", "mixed", "open" (the default's world since Round 21) or "arterial"."""
     if name not in BENCHMARK_PRESETS:
         raise KeyError(f"unknown benchmark {name!r}; choose from {', '.join(BENCHMARK_PRESETS)}")
     return BENCHMARK_PRESETS[name]()

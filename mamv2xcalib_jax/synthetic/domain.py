@@ -17,6 +17,7 @@ import numpy as np
 
 from mamv2xcalib_jax.synthetic import scene as sc
 from mamv2xcalib_jax.synthetic.lidar import LidarConfig
+from mamv2xcalib_jax.synthetic.structures import add_structures
 
 
 @dataclasses.dataclass(frozen=True)
@@ -65,6 +66,10 @@ class DomainConfig:
       lanes_per_direction: (fewest, most) lanes each way on either road (v1: 1-2);
       building_setback_m: how far the buildings stand back from the sidewalk (v1: 2-8 m, a street
       canyon; tens of metres: an arterial road through open ground, more of the sky in view).
+    Structures (synthetic.structures; v1: none): gantry_fraction: share of scenes with signal mast
+      arms at the crossing's corners and overhead sign gantries across the roads;
+      tree_row_fraction: share with rows of trees and hedges behind the sidewalks;
+      skyline_fraction: share with a distant skyline (buildings 260-900 m off, up to 120 m tall).
 
     Cameras: cameras: the camera models to draw from (() keeps v1's DAIR-like K at the
       benchmark's size). With models, each scene's image is rendered at that model's aspect with
@@ -103,6 +108,9 @@ class DomainConfig:
 
     lanes_per_direction: tuple[int, int] = (1, 2)
     building_setback_m: tuple[float, float] = (2.0, 8.0)
+    gantry_fraction: float = 0.0
+    tree_row_fraction: float = 0.0
+    skyline_fraction: float = 0.0
     cameras: tuple[CameraModel, ...] = ()
     principal_offset: float = 0.0
     pixel_aspect_jitter: float = 0.0
@@ -138,7 +146,7 @@ class DomainConfig:
     randomised_fraction: float = 1.0
 
     def __post_init__(self):
-        fractions = ("randomised_fraction", "distortion_fraction", "vehicle_camera_fraction", "roadside_lidar_fraction", "dusk_fraction",
+        fractions = ("randomised_fraction", "gantry_fraction", "tree_row_fraction", "skyline_fraction", "distortion_fraction", "vehicle_camera_fraction", "roadside_lidar_fraction", "dusk_fraction",
                      "overcast_fraction", "fog_fraction", "rain_fraction")
         for name in fractions:
             if not 0.0 <= getattr(self, name) <= 1.0:
@@ -262,8 +270,10 @@ def randomise_scene(scene: sc.Scene, domain: DomainConfig, pixels: int, seed: np
       pixels: the render budget (about width * height of the benchmark's images).
       seed: the scene's domain seed; each aspect draws from a child stream of its own.
     """
+    children = seed.spawn(9)  # the ninth (structures) came later: spawning 9 keeps the first 8 streams
     camera_rng, lens_rng, mount_rng, rig_rng, light_rng, weather_rng, material_rng, sensor_rng = (
-        np.random.default_rng(child) for child in seed.spawn(8))
+        np.random.default_rng(child) for child in children[:8])
+    scene = add_structures(scene, domain.gantry_fraction, domain.tree_row_fraction, domain.skyline_fraction, children[8])
     changes: dict = {}
     if domain.cameras:
         K, size = draw_camera(domain, pixels, camera_rng)

@@ -165,18 +165,24 @@ def camera_rotation(yaw: float, pitch: float, roll: float) -> np.ndarray:
     return np.stack([right, down, forward], 1) @ yaw_matrix(roll)  # roll about the optical axis
 
 
-class _Builder:
-    """Accumulates primitives and per-object attributes; object 0 is the ground."""
+class Builder:
+    """Accumulates primitives and per-object attributes. A new scene's builder starts with object
+    0, the ground; ``first_object`` > 0 numbers the objects of additions to a built scene from there
+    (``with_additions``)."""
 
-    def __init__(self) -> None:
-        self.attributes = [(GROUND, (0.30, 0.30, 0.31), 1.0, 0.0)]
+    def __init__(self, first_object: int = 0) -> None:
+        self.first_object = first_object
+        self.attributes = [(GROUND, (0.30, 0.30, 0.31), 1.0, 0.0)] if first_object == 0 else []
         self.boxes: list[tuple] = []
         self.cylinders: list[tuple] = []
         self.ellipsoids: list[tuple] = []
 
     def new_object(self, material: int, colour, gain: float, variant: float) -> int:
         self.attributes.append((material, tuple(colour), gain, variant))
-        return len(self.attributes) - 1
+        return self.first_object + len(self.attributes) - 1
+
+    def material_of(self, obj: int) -> int:
+        return self.attributes[obj - self.first_object][0]
 
     def box(self, lo, hi, yaw: float, material: int, colour, gain: float = 1.0, variant: float = 0.0) -> int:
         """An axis-aligned (in its own frame) box from corner lo to hi, rotated by yaw about its centre."""
@@ -287,7 +293,7 @@ def _car_colour(rng: np.random.Generator):
     return palette[rng.integers(len(palette))]
 
 
-def _add_car(builder: _Builder, rng: np.random.Generator) -> tuple[int, int, int]:
+def _add_car(builder: Builder, rng: np.random.Generator) -> tuple[int, int, int]:
     """Objects (body, cabin, wheel block) of one car."""
     colour = _car_colour(rng)
     return (
@@ -297,14 +303,14 @@ def _add_car(builder: _Builder, rng: np.random.Generator) -> tuple[int, int, int
     )
 
 
-def _static_car(builder: _Builder, rng: np.random.Generator, x: float, y: float, yaw: float) -> None:
+def _static_car(builder: Builder, rng: np.random.Generator, x: float, y: float, yaw: float) -> None:
     size = np.array([[rng.uniform(4.0, 4.9), rng.uniform(1.7, 1.9), rng.uniform(1.4, 1.6)]])
     ids = np.array([_add_car(builder, rng)])
     g = car_boxes(np.array([[x, y]]), np.array([yaw]), size, ids)
     builder.boxes.extend(zip(g.box_centre, g.box_half, g.box_yaw, g.box_object))
 
 
-def _buildings(builder: _Builder, rng: np.random.Generator, sx: float, sy: float, along: float, across: float, swap: bool,
+def _buildings(builder: Builder, rng: np.random.Generator, sx: float, sy: float, along: float, across: float, swap: bool,
                setback_m: tuple[float, float]) -> None:
     """A row of buildings in the quadrant (sx, sy) facing a road. ``along`` is where the row starts
     (distance from the crossing road's centre), ``across`` the kerb distance of the facing road;
@@ -326,7 +332,15 @@ def _buildings(builder: _Builder, rng: np.random.Generator, sx: float, sy: float
         s += width + rng.uniform(2, 10)
 
 
-def _street_furniture(builder: _Builder, rng: np.random.Generator, half_width: float, cross_half: float, along_x: bool, lamps: list) -> None:
+def tree(builder: Builder, rng: np.random.Generator, x: float, y: float, trunk: float, radius: float) -> None:
+    """A tree on the pavement at (x, y): a trunk ``trunk`` m tall under a crown of radius ``radius`` m."""
+    builder.cylinder(x, y, KERB_HEIGHT, trunk, rng.uniform(0.12, 0.22), TRUNK, (0.25, 0.17, 0.1))
+    green = np.array([rng.uniform(0.1, 0.25), rng.uniform(0.3, 0.5), rng.uniform(0.08, 0.18)])
+    builder.ellipsoid((x, y, KERB_HEIGHT + trunk + 0.7 * radius), (radius, radius, radius * rng.uniform(0.9, 1.4)),
+                      FOLIAGE, green, 0.8, rng.uniform())
+
+
+def _street_furniture(builder: Builder, rng: np.random.Generator, half_width: float, cross_half: float, along_x: bool, lamps: list) -> None:
     """Street lights, trees and signs along both sidewalks of one road."""
     for side in (-1.0, 1.0):
         for sign_along in (-1.0, 1.0):
@@ -348,10 +362,7 @@ def _street_furniture(builder: _Builder, rng: np.random.Generator, half_width: f
                     trunk = rng.uniform(2.2, 3.5)
                     radius = rng.uniform(1.4, 2.6)
                     shifted = (x, y + side * 1.5) if along_x else (x + side * 1.5, y)
-                    builder.cylinder(*shifted, KERB_HEIGHT, trunk, rng.uniform(0.12, 0.22), TRUNK, (0.25, 0.17, 0.1))
-                    green = np.array([rng.uniform(0.1, 0.25), rng.uniform(0.3, 0.5), rng.uniform(0.08, 0.18)])
-                    builder.ellipsoid((*shifted, KERB_HEIGHT + trunk + 0.7 * radius), (radius, radius, radius * rng.uniform(0.9, 1.4)),
-                                      FOLIAGE, green, 0.8, rng.uniform())
+                    tree(builder, rng, *shifted, trunk, radius)
                 else:
                     builder.cylinder(x, y, KERB_HEIGHT, 2.6, 0.04, POLE, (0.5, 0.5, 0.52))
                     plate = [(0.75, 0.05, 0.05), (0.05, 0.2, 0.7), (0.9, 0.9, 0.9), (0.9, 0.7, 0.05)][rng.integers(4)]
@@ -385,7 +396,7 @@ def build_scene(rng: np.random.Generator, height: int, width: int, frames: int, 
     lanes = (int(rng.integers(fewest, most + 1)), int(rng.integers(fewest, most + 1)))
     half = (lanes[0] * LANE_WIDTH + SHOULDER, lanes[1] * LANE_WIDTH + SHOULDER)
     hw_a, hw_b = half
-    b = _Builder()
+    b = Builder()
     for sx in (-1.0, 1.0):
         for sy in (-1.0, 1.0):
             x0, x1 = sorted((sx * hw_b, sx * (hw_b + 250)))
@@ -481,15 +492,34 @@ def build_scene(rng: np.random.Generator, height: int, width: int, frames: int, 
     )
 
 
-def _clear_near(builder: _Builder, position: np.ndarray, heading: np.ndarray) -> _Builder:
-    """Drops the poles, trunks, crowns, lamp heads and sign plates that stand within 4 m of the
-    camera or in a 12 m wedge in front of it."""
-    def blocks(xy) -> bool:
-        rel = np.asarray(xy[:2]) - position
-        ahead = rel @ heading
-        return np.linalg.norm(rel) < 4.0 or (0 < ahead < 12.0 and abs(rel @ (-heading[1], heading[0])) < 0.35 * ahead + 3.0)
+def blocks_view(xy, position: np.ndarray, heading: np.ndarray) -> bool:
+    """Whether a thing standing at xy [>= 2] (map frame) is within 4 m of a camera at ``position``
+    [2] or in the 12 m wedge in front of it (``heading`` [2], unit)."""
+    rel = np.asarray(xy[:2]) - position
+    ahead = rel @ heading
+    return bool(np.linalg.norm(rel) < 4.0 or (0 < ahead < 12.0 and abs(rel @ (-heading[1], heading[0])) < 0.35 * ahead + 3.0))
 
-    builder.cylinders = [c for c in builder.cylinders if not blocks(c[0])]
-    builder.ellipsoids = [e for e in builder.ellipsoids if not blocks(e[0])]
-    builder.boxes = [x for x in builder.boxes if not (builder.attributes[x[3]][0] in (LAMP, SIGN) and blocks(x[0]))]
+
+def _clear_near(builder: Builder, position: np.ndarray, heading: np.ndarray) -> Builder:
+    """Drops the poles, trunks, crowns, lamp heads and sign plates that block the camera's view
+    (``blocks_view``)."""
+    builder.cylinders = [c for c in builder.cylinders if not blocks_view(c[0], position, heading)]
+    builder.ellipsoids = [e for e in builder.ellipsoids if not blocks_view(e[0], position, heading)]
+    builder.boxes = [x for x in builder.boxes if not (builder.material_of(x[3]) in (LAMP, SIGN) and blocks_view(x[0], position, heading))]
     return builder
+
+
+def with_additions(scene: Scene, builder: Builder) -> Scene:
+    """``scene`` with the static objects of ``builder`` (made with ``first_object=len(scene.material)``) added."""
+    if builder.first_object != len(scene.material):
+        raise ValueError(f"the builder numbers its objects from {builder.first_object}, the scene has {len(scene.material)}")
+    if not builder.attributes:
+        return scene
+    material, colour, gain, variant = (np.array(v) for v in zip(*builder.attributes))
+    added = builder.geometry()
+    half = np.zeros((len(material), 3))
+    half[added.box_object - builder.first_object] = added.box_half
+    return dataclasses.replace(
+        scene, static=concatenate(scene.static, added), material=np.concatenate([scene.material, material.astype(np.int32)]),
+        colour=np.concatenate([scene.colour, colour.astype(float)]), gain=np.concatenate([scene.gain, gain.astype(float)]),
+        variant=np.concatenate([scene.variant, variant.astype(float)]), object_half=np.concatenate([scene.object_half, half]))
