@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 PRESET ?= cpu
 DATA ?=
 # The synthetic benchmark used without DATA: empty for the default (the open world at 320 drives), or a
-# named one: v1, randomised, randomised_mounts, mixed, open (mamv2xcalib_jax/synthetic/config.py).
+# named one: v1, randomised, randomised_mounts, mixed, open, arterial (mamv2xcalib_jax/synthetic/config.py).
 BENCHMARK ?=
 RUN_DIR ?= runs/$(PRESET)
 ARGS ?=
