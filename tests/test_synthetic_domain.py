@@ -346,8 +346,12 @@ def test_structures_draw_from_streams_of_their_own():
     config = dataclasses.replace(V1_TINY, scenes=1)
     base = writer.benchmark_scene(config, 0)
     scene_with = lambda **f: writer.benchmark_scene(dataclasses.replace(config, domain=DomainConfig(**f)), 0)
-    assert scene_with(**{f: 0.0 for f in STRUCTURES}) is not None
-    np.testing.assert_array_equal(scene_with().material, base.material)
+    off = scene_with(**{f: 0.0 for f in STRUCTURES})
+    np.testing.assert_array_equal(off.material, base.material)
+    for field in off.static._fields:
+        np.testing.assert_array_equal(getattr(off.static, field), getattr(base.static, field))
+    with pytest.raises(ValueError, match="numbers its objects from 3"):
+        sc.with_additions(base, sc.Builder(first_object=3))
     alone = [added_primitives(scene_with(**{f: 1.0}), base) for f in STRUCTURES]
     together = added_primitives(scene_with(**{f: 1.0 for f in STRUCTURES}), base)
     for kind in ("box", "cyl", "ell"):
@@ -602,6 +606,8 @@ def test_jpeg_quality_is_drawn_per_frame(bench):
 def test_domain_config_rejects_bad_values():
     with pytest.raises(ValueError, match="fog_fraction"):
         DomainConfig(fog_fraction=1.5)
+    with pytest.raises(ValueError, match="skyline_fraction"):
+        DomainConfig(skyline_fraction=-0.1)
     with pytest.raises(ValueError, match="pole_height"):
         DomainConfig(pole_height=(9.0, 5.0))
     with pytest.raises(ValueError, match="lanes_per_direction"):

@@ -146,8 +146,9 @@ class DomainConfig:
     randomised_fraction: float = 1.0
 
     def __post_init__(self):
-        fractions = ("randomised_fraction", "gantry_fraction", "tree_row_fraction", "skyline_fraction", "distortion_fraction", "vehicle_camera_fraction", "roadside_lidar_fraction", "dusk_fraction",
-                     "overcast_fraction", "fog_fraction", "rain_fraction")
+        fractions = ("randomised_fraction", "gantry_fraction", "tree_row_fraction", "skyline_fraction", "distortion_fraction",
+                     "vehicle_camera_fraction", "roadside_lidar_fraction", "dusk_fraction", "overcast_fraction", "fog_fraction",
+                     "rain_fraction")
         for name in fractions:
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"DomainConfig.{name} must be in [0, 1], got {getattr(self, name)}")
