@@ -303,10 +303,11 @@ def added_primitives(scene: sc.Scene, base: sc.Scene) -> dict[str, tuple[np.ndar
 
 @pytest.mark.parametrize("field", STRUCTURES)
 def test_each_structure_adds_objects_of_its_own_after_the_scene(field):
-    config = dataclasses.replace(V1_TINY, scenes=3)
+    config = dataclasses.replace(V1_TINY, scenes=4, domain=DomainConfig(vehicle_camera_fraction=0.5))  # pole and roof cameras
+    assert {writer.benchmark_scene(config, s).camera_to_novatel is None for s in range(config.scenes)} == {True, False}
     for s in range(config.scenes):
         base = writer.benchmark_scene(config, s)
-        scene = writer.benchmark_scene(dataclasses.replace(config, domain=DomainConfig(**{field: 1.0})), s)
+        scene = writer.benchmark_scene(dataclasses.replace(config, domain=dataclasses.replace(config.domain, **{field: 1.0})), s)
         first = len(base.material)
         # The scene is kept: its objects, their attributes and primitives, and every sensor.
         np.testing.assert_array_equal(scene.material[:first], base.material)
@@ -317,8 +318,8 @@ def test_each_structure_adds_objects_of_its_own_after_the_scene(field):
         ids = np.concatenate([a[2] for a in added.values()])
         assert len(ids) > 0 and len(scene.material) == ids.max() + 1 and set(ids) == set(range(first, len(scene.material)))
         materials = set(scene.material[first:].tolist())
-        position, heading = sc.camera_pose(scene, 0.0)[:2, 3], sc.camera_pose(scene, 0.0)[:2, 2]
-        heading = heading / np.linalg.norm(heading)
+        pose = sc.camera_pose(scene, 0.0)
+        position, heading = pose[:2, 3], pose[:2, 2] / np.linalg.norm(pose[:2, 2])
         half_a, half_b = scene.half_widths
         if field == "skyline_fraction":  # far buildings only
             centre, half, _ = added["box"]
@@ -335,9 +336,24 @@ def test_each_structure_adds_objects_of_its_own_after_the_scene(field):
             assert materials <= {sc.POLE, sc.SIGN}
             base_xy = added["cyl"][0][:, :2]
             assert len(base_xy) > 0 and np.all((np.abs(base_xy[:, 1]) > half_a) | (np.abs(base_xy[:, 0]) > half_b))
+            assert not any(sc.blocks_view(c, position, heading) for c in base_xy)
             centre, half, _ = added["box"]
             over_lanes = (np.abs(centre[:, 1]) < half_a) | (np.abs(centre[:, 0]) < half_b)
             assert np.all(centre[over_lanes, 2] - half[over_lanes, 2] > 4.0)
+
+
+def test_structures_keep_out_of_a_roof_cameras_view():
+    """The view kept clear is the camera's the scene ends up with: on roof cameras (scene 3 here had
+    a signal pole in front of its camera when the pole camera's view was checked instead)."""
+    config = dataclasses.replace(V1_TINY, scenes=4, domain=DomainConfig(vehicle_camera_fraction=1.0, gantry_fraction=1.0))
+    for s in range(config.scenes):
+        scene = writer.benchmark_scene(config, s)
+        base = writer.benchmark_scene(dataclasses.replace(config, domain=DomainConfig(vehicle_camera_fraction=1.0)), s)
+        pose = sc.camera_pose(scene, 0.0)
+        assert scene.camera_to_novatel is not None
+        poles = added_primitives(scene, base)["cyl"][0]
+        assert len(poles) > 0
+        assert not any(sc.blocks_view(c, pose[:2, 3], pose[:2, 2] / np.linalg.norm(pose[:2, 2])) for c in poles)
 
 
 def test_structures_draw_from_streams_of_their_own():

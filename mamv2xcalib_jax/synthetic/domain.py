@@ -274,7 +274,6 @@ def randomise_scene(scene: sc.Scene, domain: DomainConfig, pixels: int, seed: np
     children = seed.spawn(9)  # the ninth (structures) came later: spawning 9 keeps the first 8 streams
     camera_rng, lens_rng, mount_rng, rig_rng, light_rng, weather_rng, material_rng, sensor_rng = (
         np.random.default_rng(child) for child in children[:8])
-    scene = add_structures(scene, domain.gantry_fraction, domain.tree_row_fraction, domain.skyline_fraction, children[8])
     changes: dict = {}
     if domain.cameras:
         K, size = draw_camera(domain, pixels, camera_rng)
@@ -297,6 +296,11 @@ def randomise_scene(scene: sc.Scene, domain: DomainConfig, pixels: int, seed: np
     elif domain.vehicle_lidar_forward is not None:  # drawn last from its stream: the other rig draws stay as they were
         lidar_to_novatel[0, 3] = rig_rng.uniform(*domain.vehicle_lidar_forward)
     changes["lidar_to_novatel"] = lidar_to_novatel
+    # The structures keep out of the view of the camera the scene ends up with (pole or roof, turned or not);
+    # the material draws below cover them too.
+    scene = add_structures(dataclasses.replace(scene, **changes), domain.gantry_fraction, domain.tree_row_fraction,
+                           domain.skyline_fraction, children[8])
+    changes = {}
     conditions, changes["sun"] = _light(scene, domain, light_rng)
     conditions = _weather(conditions, scene.night, domain, weather_rng)
     tint = material_rng.uniform(*domain.surface_tint)
