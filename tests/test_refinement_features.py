@@ -467,3 +467,8 @@ def test_depth_edges_fade_with_parallax_intensity_edges_do_not():
     used = [int((np.asarray(build_targets([frame], search=np.deg2rad(30.0), max_points=512).edges.weights) > 0).sum())
             for frame in (near, far)]
     assert used == [64, 32]
+    # Fewer edges of weight > 0 than places (the 32 depth edges of the far camera weigh 0): the
+    # weighted ones fill the places, the rest is padding; and fewer places than weighted edges.
+    for max_points, expected in ((48, 32), (16, 16)):
+        weights = np.asarray(build_targets([far], search=np.deg2rad(30.0), max_points=max_points).edges.weights)
+        assert weights.shape == (1, max_points) and int((weights > 0).sum()) == expected

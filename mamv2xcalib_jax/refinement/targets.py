@@ -117,9 +117,9 @@ def _in_search_cone(points_cam: np.ndarray, K: np.ndarray, height: int, width: i
 
 def frame_edge_points(frame: CameraFrame, edges: LidarEdges, margin: float, resolution: float, max_points: int,
                       rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """A frame's LiDAR edges in its initial camera frame: those a correction within ``margin``
-    radians can bring into view, at most ``max_points`` (drawn with probability by weight), in
-    random order.
+    """A frame's LiDAR edges in its initial camera frame: those of weight > 0 that a correction
+    within ``margin`` radians can bring into view, at most ``max_points`` (drawn with probability by
+    weight), in random order.
 
     The weights are the edge strengths, scaled by kind (see the comment in the code) and by two
     factors that follow the camera's viewpoint relative to the LiDAR (the camera centre is fixed by
@@ -160,7 +160,10 @@ def frame_edge_points(frame: CameraFrame, edges: LidarEdges, margin: float, reso
         total = weights[in_view & (edges.is_depth == kind)].sum()
         if total > 0:
             weights = np.where(edges.is_depth == kind, weights / np.sqrt(total), weights)
-    keep = np.flatnonzero(_in_search_cone(points, K, height, width, margin))
+    # A point of weight 0 (a depth edge the camera sees from too far off the LiDAR's ray) cannot
+    # count; left in, it would take a place of the padding or, with more points than max_points,
+    # leave fewer weighted points than places to draw.
+    keep = np.flatnonzero(_in_search_cone(points, K, height, width, margin) & (weights > 0))
     if len(keep) > max_points:
         p = weights[keep]
         keep = rng.choice(keep, size=max_points, replace=False, p=p / p.sum())
