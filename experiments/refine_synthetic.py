@@ -7,7 +7,8 @@ the start S of calibrate): the network (``--network-passes`` passes, 2 by defaul
 with the refinement), then the refinement from each pass's estimate and from the start. Prints the
 eval's table (``metrics.format_table``: total, roll, pitch, yaw; median, p95, max) and the share
 within 1 deg for the initial error, each network pass and network + refinement, and writes the
-per-frame errors. ``--pan-starts DEG --pan-axes none camera-y ground`` makes one network + refinement
+per-frame errors, and per frame the alignment score at the truth beside each refinement start's
+final score and the start kept. ``--pan-starts DEG --pan-axes none camera-y ground`` makes one network + refinement
 row per pan axis (calibrate's ``--pan-starts`` / ``--pan-axis``; "none": no pan starts), the same
 frames and network passes; ``--mount pole|vehicle`` keeps the test frames whose camera sits more
 (pole) or less (vehicle) than 3 m above the ground plane of its cloud under the true extrinsic.
@@ -38,7 +39,7 @@ from mamv2xcalib_jax.inference import restore_stage
 from mamv2xcalib_jax.metrics import format_table, rotation_errors, summarize
 from mamv2xcalib_jax.readers import load_frames
 from mamv2xcalib_jax.readers.pointcloud import read_point_cloud
-from mamv2xcalib_jax.refinement import RefineConfig
+from mamv2xcalib_jax.refinement import RefineConfig, alignment_score, prepare_refinement
 from mamv2xcalib_jax.visualize import lidar_to_camera_points
 
 
@@ -90,16 +91,22 @@ def main() -> None:
         methods = {"network+refine": Method((stage,), refine, network_passes=args.network_passes)}
     passes = ["network"] + [f"network pass {k}" for k in range(2, args.network_passes + 1)]
     corrections = {name: [] for name in ["initial", *passes, *methods]}  # C per frame; the truth is S^T
-    truths = []
+    truths, scores = [], []
     for group in tqdm(groups, desc="drives" if args.per_drive else "test frames"):
         first = group[0].frame_id
         start = np.asarray(euler_xyz_to_matrix(np.deg2rad(np.asarray(angles[first], np.float32))), np.float64)
         data = load_camera(first, group, stage.config, next(iter(methods.values())), mesh)
         truths.append(start.T)
         corrections["initial"].append(np.eye(3))
+        # The alignment score at the truth (the frames' own extrinsics) against each start's answer:
+        # a wrong answer that scores higher is the objective's failure, a lower one the search's.
+        scene = data.scenes.setdefault(refine, prepare_refinement(data.frames, refine))  # calibrate_camera reuses it
+        scored = {"truth": alignment_score(data.frames, refine, scene)[0]}
         for label, method in methods.items():
             result = calibrate_camera(data, method, mesh, start)  # .passes: the estimates before refinement
             corrections[label].append(result.correction)
+            scored[label] = {"kept": result.refinement_start, "scores": result.refinement_scores}
+        scores.append(scored)
         for name, estimate in zip(passes, result.passes):
             corrections[name].append(estimate.correction)
     # The eval's own errors (metrics.rotation_errors), read from R(C) R(S^T)^T = C S.
@@ -113,7 +120,8 @@ def main() -> None:
         print(f"{name}: {np.mean(values['total'] <= 1.0):.0%} within 1 deg")
     if args.out is not None:
         args.out.write_text(json.dumps({"frames": [[r.frame_id for r in group] for group in groups],
-                                        "errors_deg": {name: values["total"].tolist() for name, values in errors.items()}},
+                                        "errors_deg": {name: values["total"].tolist() for name, values in errors.items()},
+                                        "alignment_scores": scores},
                                        indent=1))
 
 
