@@ -8,6 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from conftest import TINY_MODEL
+from fixtures_data import OPENCALIB, requires_real_data
 from mamv2xcalib_jax.calibration.network_estimate import average_rotation, calibrate
 from mamv2xcalib_jax.devices import data_mesh
 from mamv2xcalib_jax.experiment import experiment_preset
@@ -110,3 +111,29 @@ def test_the_network_sees_the_configured_crop_window_with_its_intrinsics(tiny_be
         np.testing.assert_allclose(result.correction, expected, atol=1e-5)
         answers[crop] = result.correction
     assert float(rotation_angle(jnp.asarray(answers[None].T @ answers[(0.0, 0.3, 1.0, 1.0)], jnp.float32))) > np.deg2rad(1.0)
+
+
+@requires_real_data
+def test_a_camera_whose_calibration_raises_is_reported_failed_and_the_others_are_written(tmp_path, monkeypatch):
+    import json
+
+    from mamv2xcalib_jax import cli
+    from mamv2xcalib_jax.calibration import camera
+
+    names = sorted({record.camera_name for record in load_frames(OPENCALIB)})
+    broken = names[1]
+
+    def stand_in(data, method, mesh, start=None, progress=False):
+        if data.name == broken:
+            raise RuntimeError("a bug in one camera's calibration")
+        return camera.CameraResult(np.eye(3), [], None, 0.0)
+
+    monkeypatch.setattr(camera, "calibrate_camera", stand_in)
+    code = cli.main(["calibrate", "--data", str(OPENCALIB), "--restarts", "0", "--overlays", "0", "--no-progress",
+                     "--out", str(tmp_path)])
+    assert code == 4  # the worst verdict: failed
+    written = json.loads((tmp_path / "calibration.json").read_text())["cameras"]
+    assert sorted(written) == [name for name in names if name != broken]
+    failed = json.loads((tmp_path / "failed_cameras.json").read_text())
+    assert failed == {broken: {"verdict": "failed", "reasons": ["RuntimeError: a bug in one camera's calibration"],
+                               "frames": 1}}

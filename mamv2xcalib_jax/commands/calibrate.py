@@ -116,19 +116,15 @@ def pan_starts_wanted(args: argparse.Namespace) -> tuple[float, ...]:
 
 
 def run(args: argparse.Namespace) -> int:
-    import numpy as np
-    from tqdm import tqdm
-
-    from mamv2xcalib_jax.calibration.camera import Method, calibrate_camera, camera_halves, load_camera
-    from mamv2xcalib_jax.calibration.confidence import EXIT_CODES, verdict, worst_verdict
-    from mamv2xcalib_jax.calibration.report import camera_confidence, format_summary, write_camera
+    from mamv2xcalib_jax.calibration.camera import Method, load_camera
+    from mamv2xcalib_jax.calibration.confidence import EXIT_CODES, worst_verdict
+    from mamv2xcalib_jax.calibration.report import format_summary
     from mamv2xcalib_jax.calibration.writers import write_result_file
-    from mamv2xcalib_jax.calibration.self_test import (draw_start_rotations, overall_summary, rotation_angle_deg,
-                                                       run_self_test)
+    from mamv2xcalib_jax.calibration.self_test import overall_summary
     from mamv2xcalib_jax.config import override
     from mamv2xcalib_jax.devices import data_mesh, initialize_distributed
     from mamv2xcalib_jax.inference import restore_stage
-    from mamv2xcalib_jax.readers import load_frames
+    from mamv2xcalib_jax.readers import DataError, load_frames
     from mamv2xcalib_jax.refinement import RefineConfig
 
     configure_logging()
@@ -148,61 +144,28 @@ def run(args: argparse.Namespace) -> int:
         raise SystemExit(str(error)) from None
     out_dir = args.out or args.run_dir / "calibration"
     out_dir.mkdir(parents=True, exist_ok=True)
-    progress = not args.no_progress
     reports, written, self_tests = {}, {}, {}
     for folder in folders:
         frames = load_frames(folder, args.split)
         for camera in sorted({record.camera_name for record in frames}):
             name = camera if len(folders) == 1 else f"{folder.name}/{camera}"
             records = [record for record in frames if record.camera_name == camera]
+            data = None
             try:
                 data = load_camera(name, records, config, method, mesh, strict=args.strict)
-            except Exception as error:  # noqa: BLE001 - a camera with no usable frame is reported, not fatal
+                reports[name], written[name], test = _calibrate_and_write(name, data, args, config, method, mesh,
+                                                                          out_dir)
+            except Exception as error:  # noqa: BLE001 - one camera's failure is reported, the others go on
                 if args.strict:
                     raise
-                reports[name] = {"verdict": "failed", "reasons": [str(error)], "frames": 0}
-                print(f"{name}: failed: {error}", file=sys.stderr)
+                reason = str(error) if isinstance(error, DataError) else f"{type(error).__name__}: {error}"
+                reports[name] = {"verdict": "failed", "reasons": [reason], "frames": 0 if data is None else len(data.records)}
+                if not isinstance(error, DataError):  # not a data problem the message explains: keep the traceback
+                    log.error("camera %s: the calibration raised", name, exc_info=True)
+                print(f"{name}: failed: {reason}", file=sys.stderr)
                 continue
-            calibrations = 1 + args.restarts + (2 if len(data.records) > 1 else 0) + (args.trials if args.self_test else 0)
-            bar = tqdm(total=calibrations, desc=name, unit="calibration", disable=not progress, dynamic_ncols=True)
-            result = calibrate_camera(data, method, mesh)
-            bar.update()
-            answer = result.correction
-            restarts = []
-            for start in draw_start_rotations(args.restart_deg, args.restarts, args.seed + 1) if args.restarts else []:
-                restarts.append(calibrate_camera(data, method, mesh, start).correction @ start)
-                bar.update()
-            halves = None
-            if len(data.records) > 1:
-                halves = []
-                for part in camera_halves(data, config, method, mesh, strict=args.strict):
-                    halves.append(calibrate_camera(part, method, mesh).correction)
-                    bar.update()
-            checks = {
-                "frames": len(data.records),
-                "stability_deg": max((float(rotation_angle_deg(answer.T @ r)) for r in restarts), default=None),
-                "halves_deg": float(rotation_angle_deg(halves[0].T @ halves[1])) if halves else None,
-                # One frame's estimate is its own mean: a spread needs two.
-                "network_spread_deg": (float(np.median(result.network.spread_deg))
-                                       if result.network is not None and len(result.network.spread_deg) > 1 else None),
-                "score_before": result.refinement.score_before if result.refinement is not None else None,
-                "score_after": result.refinement.score_after if result.refinement is not None else None,
-            }
-            state, reasons = verdict(checks)
-            if args.self_test:
-                test = run_self_test(
-                    lambda start: (lambda r: (r.correction, r.seconds))(calibrate_camera(data, method, mesh, start)),
-                    args.self_test, args.trials, args.seed, reference=(answer, result.seconds), on_trial=bar.update)
+            if test is not None:
                 self_tests[name] = test
-            bar.close()
-            reports[name] = camera_confidence(data, result, checks, state, reasons, method)
-            written[name] = write_camera(out_dir, name, data, result, reports[name], args.overlays)
-            print(f"{name}: {state}: drift {float(rotation_angle_deg(result.correction)):.3f} deg "
-                  f"from {len(data.records)} frame(s), {len(data.skipped)} skipped"
-                  + ({"network": "; the alignment gate kept the network's answer",
-                      "start": "; the alignment gate kept the start (the network's answer aligned worse)"}
-                     .get(result.gate_kept, ""))
-                  + (f" ({'; '.join(reasons)})" if reasons else ""))
     overall = worst_verdict([report["verdict"] for report in reports.values()])
     summary_path = write_result_file(out_dir / "calibration.json", written)
     failed = {name: report for name, report in reports.items() if name not in written}
@@ -219,3 +182,58 @@ def run(args: argparse.Namespace) -> int:
         print(f"wrote {out_dir / 'self_test.json'}")
     print(f"wrote {summary_path}; verdict {overall}")
     return EXIT_CODES[overall]
+
+
+def _calibrate_and_write(name: str, data, args: argparse.Namespace, config, method, mesh, out_dir: Path):
+    """One camera's calibration, its restarts and halves, the verdict, the self-test if asked for,
+    and its files written under ``out_dir``. Returns (report, the result file's entry, the
+    self-test or None)."""
+    import numpy as np
+    from tqdm import tqdm
+
+    from mamv2xcalib_jax.calibration.camera import calibrate_camera, camera_halves
+    from mamv2xcalib_jax.calibration.confidence import verdict
+    from mamv2xcalib_jax.calibration.report import camera_confidence, write_camera
+    from mamv2xcalib_jax.calibration.self_test import draw_start_rotations, rotation_angle_deg, run_self_test
+
+    calibrations = 1 + args.restarts + (2 if len(data.records) > 1 else 0) + (args.trials if args.self_test else 0)
+    bar = tqdm(total=calibrations, desc=name, unit="calibration", disable=args.no_progress, dynamic_ncols=True)
+    result = calibrate_camera(data, method, mesh)
+    bar.update()
+    answer = result.correction
+    restarts = []
+    for start in draw_start_rotations(args.restart_deg, args.restarts, args.seed + 1) if args.restarts else []:
+        restarts.append(calibrate_camera(data, method, mesh, start).correction @ start)
+        bar.update()
+    halves = None
+    if len(data.records) > 1:
+        halves = []
+        for part in camera_halves(data, config, method, mesh, strict=args.strict):
+            halves.append(calibrate_camera(part, method, mesh).correction)
+            bar.update()
+    checks = {
+        "frames": len(data.records),
+        "stability_deg": max((float(rotation_angle_deg(answer.T @ r)) for r in restarts), default=None),
+        "halves_deg": float(rotation_angle_deg(halves[0].T @ halves[1])) if halves else None,
+        # One frame's estimate is its own mean: a spread needs two.
+        "network_spread_deg": (float(np.median(result.network.spread_deg))
+                               if result.network is not None and len(result.network.spread_deg) > 1 else None),
+        "score_before": result.refinement.score_before if result.refinement is not None else None,
+        "score_after": result.refinement.score_after if result.refinement is not None else None,
+    }
+    state, reasons = verdict(checks)
+    test = None
+    if args.self_test:
+        test = run_self_test(
+            lambda start: (lambda r: (r.correction, r.seconds))(calibrate_camera(data, method, mesh, start)),
+            args.self_test, args.trials, args.seed, reference=(answer, result.seconds), on_trial=bar.update)
+    bar.close()
+    report = camera_confidence(data, result, checks, state, reasons, method)
+    entry = write_camera(out_dir, name, data, result, report, args.overlays)
+    print(f"{name}: {state}: drift {float(rotation_angle_deg(result.correction)):.3f} deg "
+          f"from {len(data.records)} frame(s), {len(data.skipped)} skipped"
+          + ({"network": "; the alignment gate kept the network's answer",
+              "start": "; the alignment gate kept the start (the network's answer aligned worse)"}
+             .get(result.gate_kept, ""))
+          + (f" ({'; '.join(reasons)})" if reasons else ""))
+    return report, entry, test
