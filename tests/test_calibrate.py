@@ -79,6 +79,27 @@ def test_calibrate_adds_pan_starts_by_default_after_the_network_and_before_the_r
     assert wanted("--models", "stage1_20deg", "--alignment-gate") == ()
     assert wanted("--models", "stage1_20deg", "--pan-starts") == ()
     assert wanted("--models", "stage1_20deg", "--pan-starts", "8", "16") == (8.0, 16.0)
+    assert wanted("--models") == DEFAULT_PAN_STARTS_DEG  # the run's own cascade is a network too
+
+
+def test_models_without_names_are_the_runs_stage1_cascade_largest_range_first(tmp_path):
+    import pytest
+
+    from mamv2xcalib_jax import cli
+    from mamv2xcalib_jax.commands.calibrate import model_names
+
+    def names(*argv):
+        argv = ("calibrate", "--run-dir", str(tmp_path), *argv)
+        return model_names(cli.build_parser(list(argv)).parse_args(list(argv)))
+
+    with pytest.raises(SystemExit, match="holds none"):
+        names("--models")
+    for folder in ("stage1_5deg", "stage1_20deg", "stage1_10deg", "stage2_20deg"):
+        (tmp_path / folder / "checkpoints").mkdir(parents=True)
+    (tmp_path / "stage1_2deg").mkdir()  # no checkpoints: not a trained model
+    assert names("--models") == ("stage1_20deg", "stage1_10deg", "stage1_5deg")
+    assert names("--models", "stage1_5deg") == ("stage1_5deg",)
+    assert names() == ()
 
 
 class PrincipalPointProbe(nn.Module):

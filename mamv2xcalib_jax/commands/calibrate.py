@@ -27,8 +27,9 @@ log = logging.getLogger("mamv2xcalib_jax.calibrate")
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_common_arguments(parser)
-    parser.add_argument("--models", nargs="+", default=None, metavar="RUN_SUBDIR",
-                        help="the cascade to apply, in order, e.g. stage1_20deg stage1_10deg stage1_5deg (under --run-dir)")
+    parser.add_argument("--models", nargs="*", default=None, metavar="RUN_SUBDIR",
+                        help="the cascade to apply, in order, e.g. stage1_20deg stage1_10deg stage1_5deg (under --run-dir); "
+                             "--models alone: every stage-1 model of --run-dir, largest range first (as eval's)")
     parser.add_argument("--refine", action=argparse.BooleanOptionalAction, default=None,
                         help="refine the rotation by aligning image edges with LiDAR edges (train-free; after the "
                              "cascade, or alone from the nominal extrinsic when no --models are given). Default: on, "
@@ -112,7 +113,24 @@ def pan_starts_wanted(args: argparse.Namespace) -> tuple[float, ...]:
     ``DEFAULT_PAN_STARTS_DEG`` where the calibration runs the network then the refinement."""
     if args.pan_starts is not None:
         return tuple(args.pan_starts)
-    return DEFAULT_PAN_STARTS_DEG if args.models and refinement_wanted(args) else ()
+    return DEFAULT_PAN_STARTS_DEG if args.models is not None and refinement_wanted(args) else ()
+
+
+def model_names(args: argparse.Namespace) -> tuple[str, ...]:
+    """The cascade to apply, folders under ``--run-dir``: the names given with ``--models``, every
+    stage-1 model of the run (largest range first, as eval's default) for ``--models`` without names,
+    or none without ``--models``. Raises SystemExit where ``--models`` alone finds no model."""
+    from mamv2xcalib_jax.inference import find_stage_runs
+
+    if args.models is None:
+        return ()
+    if args.models:
+        return tuple(args.models)
+    found = find_stage_runs(args.run_dir, 1)
+    if not found:
+        raise SystemExit(f"--models without names applies the stage-1 models of {args.run_dir}, which holds none: "
+                         "train them first (make train-stage1, then make train-cascade for the 10 and 5 deg models)")
+    return tuple(path.name for path in found)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -132,7 +150,10 @@ def run(args: argparse.Namespace) -> int:
     folders = _data_folders(args)
     config = config_from_args(args, stage=1)
     mesh = data_mesh()
-    stages = tuple(restore_stage(args.run_dir / name, config, args.checkpoint, mirror=args.mirror_average) for name in args.models or ())
+    names = model_names(args)
+    if names:
+        print(f"cascade: {' -> '.join(names)} (under {args.run_dir})")
+    stages = tuple(restore_stage(args.run_dir / name, config, args.checkpoint, mirror=args.mirror_average) for name in names)
     if stages:
         config = stages[0].config
     try:
