@@ -14,8 +14,17 @@ import json
 import logging
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from mamv2xcalib_jax.commands.common import add_common_arguments, config_from_args, configure_logging
+
+if TYPE_CHECKING:  # imported where used: the command's start stays fast
+    from jax.sharding import Mesh
+
+    from mamv2xcalib_jax.calibration.camera import CameraData, Method
+    from mamv2xcalib_jax.calibration.report import WrittenCamera
+    from mamv2xcalib_jax.calibration.self_test import SelfTest
+    from mamv2xcalib_jax.experiment import ExperimentConfig
 
 HELP = "estimate the rotation drift of the cameras in a data folder and write corrected extrinsics"
 # The networks leave a start's pan nearly uncorrected on real frames and the refinement reaches about
@@ -205,7 +214,8 @@ def run(args: argparse.Namespace) -> int:
     return EXIT_CODES[overall]
 
 
-def _calibrate_and_write(name: str, data, args: argparse.Namespace, config, method, mesh, out_dir: Path):
+def _calibrate_and_write(name: str, data: CameraData, args: argparse.Namespace, config: ExperimentConfig,
+                         method: Method, mesh: Mesh, out_dir: Path) -> tuple[dict, WrittenCamera, SelfTest | None]:
     """One camera's calibration, its restarts and halves, the verdict, the self-test if asked for,
     and its files written under ``out_dir``. Returns (report, the result file's entry, the
     self-test or None)."""
@@ -218,37 +228,36 @@ def _calibrate_and_write(name: str, data, args: argparse.Namespace, config, meth
     from mamv2xcalib_jax.calibration.self_test import draw_start_rotations, rotation_angle_deg, run_self_test
 
     calibrations = 1 + args.restarts + (2 if len(data.records) > 1 else 0) + (args.trials if args.self_test else 0)
-    bar = tqdm(total=calibrations, desc=name, unit="calibration", disable=args.no_progress, dynamic_ncols=True)
-    result = calibrate_camera(data, method, mesh)
-    bar.update()
-    answer = result.correction
-    restarts = []
-    for start in draw_start_rotations(args.restart_deg, args.restarts, args.seed + 1) if args.restarts else []:
-        restarts.append(calibrate_camera(data, method, mesh, start).correction @ start)
+    with tqdm(total=calibrations, desc=name, unit="calibration", disable=args.no_progress, dynamic_ncols=True) as bar:
+        result = calibrate_camera(data, method, mesh)
         bar.update()
-    halves = None
-    if len(data.records) > 1:
-        halves = []
-        for part in camera_halves(data, config, method, mesh, strict=args.strict):
-            halves.append(calibrate_camera(part, method, mesh).correction)
+        answer = result.correction
+        restarts = []
+        for start in draw_start_rotations(args.restart_deg, args.restarts, args.seed + 1) if args.restarts else []:
+            restarts.append(calibrate_camera(data, method, mesh, start).correction @ start)
             bar.update()
-    checks = {
-        "frames": len(data.records),
-        "stability_deg": max((float(rotation_angle_deg(answer.T @ r)) for r in restarts), default=None),
-        "halves_deg": float(rotation_angle_deg(halves[0].T @ halves[1])) if halves else None,
-        # One frame's estimate is its own mean: a spread needs two.
-        "network_spread_deg": (float(np.median(result.network.spread_deg))
-                               if result.network is not None and len(result.network.spread_deg) > 1 else None),
-        "score_before": result.refinement.score_before if result.refinement is not None else None,
-        "score_after": result.refinement.score_after if result.refinement is not None else None,
-    }
-    state, reasons = verdict(checks)
-    test = None
-    if args.self_test:
-        test = run_self_test(
-            lambda start: (lambda r: (r.correction, r.seconds))(calibrate_camera(data, method, mesh, start)),
-            args.self_test, args.trials, args.seed, reference=(answer, result.seconds), on_trial=bar.update)
-    bar.close()
+        halves = None
+        if len(data.records) > 1:
+            halves = []
+            for part in camera_halves(data, config, method, mesh, strict=args.strict):
+                halves.append(calibrate_camera(part, method, mesh).correction)
+                bar.update()
+        checks = {
+            "frames": len(data.records),
+            "stability_deg": max((float(rotation_angle_deg(answer.T @ r)) for r in restarts), default=None),
+            "halves_deg": float(rotation_angle_deg(halves[0].T @ halves[1])) if halves else None,
+            # One frame's estimate is its own mean: a spread needs two.
+            "network_spread_deg": (float(np.median(result.network.spread_deg))
+                                   if result.network is not None and len(result.network.spread_deg) > 1 else None),
+            "score_before": result.refinement.score_before if result.refinement is not None else None,
+            "score_after": result.refinement.score_after if result.refinement is not None else None,
+        }
+        state, reasons = verdict(checks)
+        test = None
+        if args.self_test:
+            test = run_self_test(
+                lambda start: (lambda r: (r.correction, r.seconds))(calibrate_camera(data, method, mesh, start)),
+                args.self_test, args.trials, args.seed, reference=(answer, result.seconds), on_trial=bar.update)
     report = camera_confidence(data, result, checks, state, reasons, method)
     entry = write_camera(out_dir, name, data, result, report, args.overlays)
     print(f"{name}: {state}: drift {float(rotation_angle_deg(result.correction)):.3f} deg "
