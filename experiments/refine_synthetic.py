@@ -39,7 +39,7 @@ from mamv2xcalib_jax.inference import restore_stage
 from mamv2xcalib_jax.metrics import format_table, rotation_errors, summarize
 from mamv2xcalib_jax.readers import load_frames
 from mamv2xcalib_jax.readers.pointcloud import read_point_cloud
-from mamv2xcalib_jax.refinement import RefineConfig, alignment_score, prepare_refinement
+from mamv2xcalib_jax.refinement import RefineConfig, alignment_score
 from mamv2xcalib_jax.visualize import lidar_to_camera_points
 
 
@@ -98,14 +98,14 @@ def main() -> None:
         data = load_camera(first, group, stage.config, next(iter(methods.values())), mesh)
         truths.append(start.T)
         corrections["initial"].append(np.eye(3))
-        # The alignment score at the truth (the frames' own extrinsics) against each start's answer:
-        # a wrong answer that scores higher is the objective's failure, a lower one the search's.
-        scene = data.scenes.setdefault(refine, prepare_refinement(data.frames, refine))  # calibrate_camera reuses it
-        scored = {"truth": alignment_score(data.frames, refine, scene)[0]}
+        scored = {}
         for label, method in methods.items():
             result = calibrate_camera(data, method, mesh, start)  # .passes: the estimates before refinement
             corrections[label].append(result.correction)
             scored[label] = {"kept": result.refinement_start, "scores": result.refinement_scores}
+        # The alignment score at the truth (the frames' own extrinsics), on the scene calibrate_camera
+        # prepared: a wrong answer that scores higher is the objective's failure, a lower one the search's.
+        scored["truth"] = alignment_score(data.frames, refine, data.scenes[refine])[0]
         scores.append(scored)
         for name, estimate in zip(passes, result.passes):
             corrections[name].append(estimate.correction)
