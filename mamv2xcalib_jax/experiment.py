@@ -106,8 +106,9 @@ def _train_preset(name: str, stage: int) -> TrainConfig:
             return TrainConfig(stage=1, epochs=80)
         return TrainConfig(stage=2, epochs=60, schedule="halving", halving_epochs=(10, 20), unfreeze_epoch=30)
     if name == "cpu":
-        # Sized for ~30 minutes of stage 1 on a 2-core CPU (about 8.5 steps/s at batch 8; the time
-        # budget stops a slower machine early), see experiments/RESULTS.md for the measured curve.
+        # Sized for ~30 minutes of stage 1 on a 2-core CPU (6-8.5 steps/s at batch 8; the time
+        # budget stops a slower machine early), see experiments/RESULTS.md for the measured curve (a
+        # shorter run leaving the cascade room in the same 30 minutes did worse on real frames, Round 24).
         # The flow loss makes the solver head's flow geometric (RESULTS.md, Rounds 5 and 11).
         if stage == 1:
             return TrainConfig(stage=1, learning_rate=5e-4, schedule="cosine", warmup_steps=300,
@@ -148,10 +149,10 @@ def experiment_from_file(path: Path, overrides: tuple[str, ...] | list[str] = ()
 
 # The runs of experiments/RESULTS.md, one source for their config files: experiments/<name>.json
 # is ``to_dict(named_run(name))``, written by ``python -m mamv2xcalib_jax.experiment experiments``
-# and tested equal. The cascade runs are those of ``make train-cascade``.
+# and tested equal. The cascade runs are those of ``make train-cascade`` (tested).
 NAMED_RUNS: dict[str, tuple[str, int, tuple[str, ...]]] = {
     "cpu_stage1_20deg": ("cpu", 1, ()),
-    "cpu_stage1_10deg": ("cpu", 1, ("train.max_deg=10", "train.max_steps=2500", "train.time_budget_minutes=8",
+    "cpu_stage1_10deg": ("cpu", 1, ("train.max_deg=10", "train.max_steps=2500", "train.time_budget_minutes=15",
                                     "train.init_from=runs/cpu/stage1_20deg")),
     "cpu_stage1_5deg": ("cpu", 1, ("train.max_deg=5", "train.max_steps=5000", "train.time_budget_minutes=15",
                                    "train.init_from=runs/cpu/stage1_10deg")),

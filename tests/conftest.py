@@ -47,3 +47,29 @@ def tiny_benchmark(tmp_path_factory):
     root = tmp_path_factory.mktemp("tiny_benchmark")
     generate(root, TINY_BENCHMARK, progress=False)
     return root
+
+
+def terminate_after_steps(monkeypatch, steps: int) -> None:
+    """Make the next Trainer send this process SIGTERM right after ``steps`` train steps (a kill in
+    the middle of a run; the Trainer checkpoints and stops)."""
+    import signal
+
+    from mamv2xcalib_jax.training import loop
+
+    original = loop.make_train_step
+
+    def make_with_kill(*args, **kwargs):
+        step_fn = original(*args, **kwargs)
+        calls = {"n": 0}
+
+        def step(state, batch):
+            result = step_fn(state, batch)
+            calls["n"] += 1
+            if calls["n"] == steps:
+                monkeypatch.setattr(loop, "make_train_step", original)
+                os.kill(os.getpid(), signal.SIGTERM)
+            return result
+
+        return step
+
+    monkeypatch.setattr(loop, "make_train_step", make_with_kill)

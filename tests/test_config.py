@@ -75,3 +75,32 @@ def test_old_config_dicts_with_flat_mamba_sizes_still_load():
     mamba = values["model"].pop("mamba")
     values["model"].update(mamba)  # the layout before MambaConfig
     assert from_dict(ExperimentConfig, values) == experiment_preset("cpu", 2)
+
+
+def test_make_train_cascade_trains_the_named_cascade_runs():
+    """make train-cascade for the cpu preset (CASCADE, CASCADE_STEPS, CASCADE_MINUTES) trains what
+    ``NAMED_RUNS`` records as cpu_stage1_<deg>deg, each warm-started from the range before."""
+    import os
+    import shutil
+    import subprocess
+    from pathlib import Path
+
+    from mamv2xcalib_jax.experiment import named_run
+
+    make = shutil.which("make")
+    if make is None:
+        pytest.skip("no make on this machine")
+    root = Path(__file__).resolve().parents[1]
+    environment = {k: v for k, v in os.environ.items() if not k.startswith("CASCADE") and k not in ("PRESET", "MAKEFLAGS")}
+    printed = subprocess.run(
+        [make, "-s", "--no-print-directory", "-C", str(root), "--eval",
+         "show-cascade: ; @echo '$(CASCADE);$(CASCADE_STEPS);$(CASCADE_MINUTES)'", "show-cascade"],
+        env=environment, check=True, capture_output=True, text=True).stdout.strip()
+    ranges, steps, minutes = (part.split() for part in printed.split(";"))
+    assert ranges and len(steps) == len(ranges) and len(minutes) == 1
+    previous = 20
+    for deg, step_count in zip(ranges, steps):
+        train = named_run(f"cpu_stage1_{deg}deg").train
+        assert (train.max_deg, train.max_steps, train.time_budget_minutes) == (float(deg), int(step_count), float(minutes[0]))
+        assert train.init_from == f"runs/cpu/stage1_{previous}deg"
+        previous = deg

@@ -5,14 +5,20 @@ import json
 
 import numpy as np
 
-from conftest import TINY_MODEL
+from conftest import TINY_MODEL, terminate_after_steps
 from mamv2xcalib_jax import cli
 from mamv2xcalib_jax.readers import load_frames
 
 
-def test_train_then_eval_writes_the_table_json_and_one_csv_row_per_sample(tiny_benchmark, tmp_path, capsys):
+def test_train_then_eval_writes_the_table_json_and_one_csv_row_per_sample(tiny_benchmark, tmp_path, capsys,
+                                                                         monkeypatch):
     common = ["--data", str(tiny_benchmark), "--run-dir", str(tmp_path), "--no-progress", "--set", *TINY_MODEL]
-    assert cli.main(["train", "--stage", "1", "--max-steps", "3", *common, "train.eval_every=0"]) == 0
+    train = ["train", "--stage", "1", "--max-steps", "3", *common, "train.eval_every=0"]
+    terminate_after_steps(monkeypatch, 1)
+    assert cli.main(train) == 130  # killed: not 0, so that a chain (make train-stage1 && make train-cascade) stops
+    assert "run the same command again to resume" in capsys.readouterr().out
+    assert cli.main(train) == 0  # resumed
+    assert json.loads((tmp_path / "stage1_20deg" / "train_summary.json").read_text())["step"] == 3
     assert (tmp_path / "stage1_20deg" / "train_summary.json").exists()
     capsys.readouterr()
 

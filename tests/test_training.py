@@ -3,15 +3,13 @@
 from __future__ import annotations
 
 import json
-import os
-import signal
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from conftest import TINY_MODEL
+from conftest import TINY_MODEL, terminate_after_steps
 from mamv2xcalib_jax.checkpoints import restore_variables
 from mamv2xcalib_jax.experiment import experiment_preset
 from mamv2xcalib_jax.models.network import build_model, init_variables
@@ -87,26 +85,9 @@ def test_non_finite_gradients_skip_the_step(tiny_benchmark):
 def run_trainer(config, run_dir, root, stop_after: int | None = None, monkeypatch=None):
     """Train; with ``stop_after``, send this process SIGTERM right after that many steps."""
     if stop_after is not None:
-        original = loop.make_train_step
-
-        def make_with_kill(*args, **kwargs):
-            step_fn = original(*args, **kwargs)
-            calls = {"n": 0}
-
-            def step(state, batch):
-                result = step_fn(state, batch)
-                calls["n"] += 1
-                if calls["n"] == stop_after:
-                    os.kill(os.getpid(), signal.SIGTERM)
-                return result
-
-            return step
-
-        monkeypatch.setattr(loop, "make_train_step", make_with_kill)
+        terminate_after_steps(monkeypatch, stop_after)
     trainer = loop.Trainer(config, run_dir, load_frames(root, "train"), [], root, progress=False)
     result = trainer.run()
-    if stop_after is not None:
-        monkeypatch.setattr(loop, "make_train_step", original)
     restored = restore_variables(result.run_dir)[0]
     return result, restored
 

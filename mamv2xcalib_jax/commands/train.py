@@ -54,5 +54,7 @@ def run(args: argparse.Namespace) -> int:
     (result.run_dir / "train_summary.json").write_text(json.dumps(summary, indent=2))
     print(json.dumps(summary, indent=2))
     if result.stopped_by == "signal":
+        # Not 0, so that a chain (make train-stage1 && make train-cascade) does not go on from an unfinished model.
         print("interrupted: the checkpoint is saved; run the same command again to resume")
+        return 130
     return 0
