@@ -19,7 +19,6 @@ def test_train_then_eval_writes_the_table_json_and_one_csv_row_per_sample(tiny_b
     assert "run the same command again to resume" in capsys.readouterr().out
     assert cli.main(train) == 0  # resumed
     assert json.loads((tmp_path / "stage1_20deg" / "train_summary.json").read_text())["step"] == 3
-    assert (tmp_path / "stage1_20deg" / "train_summary.json").exists()
     capsys.readouterr()
 
     frames = load_frames(tiny_benchmark, "test")
