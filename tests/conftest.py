@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import signal
 
 # XLA:CPU spends much of a tiny network's compile in LLVM's optimisation passes (a tiny stage-2 train
 # step: 37 s at the default level, 18 s at 0), and the suite compiles dozens of such programs while
@@ -52,8 +53,6 @@ def tiny_benchmark(tmp_path_factory):
 def terminate_after_steps(monkeypatch, steps: int) -> None:
     """Make the next Trainer send this process SIGTERM right after ``steps`` train steps (a kill in
     the middle of a run; the Trainer checkpoints and stops)."""
-    import signal
-
     from mamv2xcalib_jax.training import loop
 
     original = loop.make_train_step
