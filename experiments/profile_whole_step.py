@@ -98,11 +98,11 @@ def op_parts(hlo_text: str) -> dict[str, str]:
     return parts
 
 
-def traced_op_seconds(step_fn, state, batches: list, trace_dir: Path):
+def traced_op_seconds(step_fn, state, batches: list, trace_dir: Path, learning_rate: float):
     """Runs ``step_fn`` over ``batches`` under the profiler; returns (state, {op name: seconds})."""
     with jax.profiler.trace(str(trace_dir), create_perfetto_trace=True):
         for batch in batches:
-            state, _ = step_fn(state, batch)
+            state, _ = step_fn(state, batch, learning_rate)
         jax.block_until_ready(state)
     trace = json.load(gzip.open(next(trace_dir.rglob("*.trace.json.gz"))))
     events = trace["traceEvents"] if isinstance(trace, dict) else trace
@@ -135,25 +135,26 @@ def main() -> None:
     batches = [jax.device_put(batch) for batch in batches]
 
     model = build_model(config.model, 1)
-    optimizer = make_optimizer(config.train, lambda step: config.train.learning_rate)
+    optimizer = make_optimizer(config.train)
     state = create_train_state(init_variables(config.model, 1, jax.random.key(0)), optimizer, jax.random.key(1))
     step_fn = make_train_step(model, config, optimizer)
     start = time.perf_counter()
-    compiled = step_fn.lower(state, batches[0]).compile()
+    compiled = step_fn.lower(state, batches[0], config.train.learning_rate).compile()
     compile_s = time.perf_counter() - start
     parts = op_parts(compiled.as_text())
     for batch in batches[:2]:
-        state, _ = step_fn(state, batch)
+        state, _ = step_fn(state, batch, config.train.learning_rate)
     jax.block_until_ready(state)
     times = []
     for batch in batches[2 : 2 + args.steps]:
         start = time.perf_counter()
-        state, _ = step_fn(state, batch)
+        state, _ = step_fn(state, batch, config.train.learning_rate)
         jax.block_until_ready(state)
         times.append(time.perf_counter() - start)
     step_s = statistics.median(times)
     with tempfile.TemporaryDirectory() as trace_dir:
-        state, op_seconds = traced_op_seconds(step_fn, state, batches[2 + args.steps :], Path(trace_dir))
+        state, op_seconds = traced_op_seconds(step_fn, state, batches[2 + args.steps :], Path(trace_dir),
+                                              config.train.learning_rate)
 
     by_part = collections.Counter()
     for name, seconds in op_seconds.items():

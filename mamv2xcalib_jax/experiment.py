@@ -30,6 +30,11 @@ class TrainConfig:
       over ``warmup_steps``, then cosine decay to ``final_lr_fraction`` at the last step).
     epochs / max_steps: the run's length (max_steps wins when set). time_budget_minutes: stop
       (and checkpoint) when the run's total training time reaches this, whatever the step.
+    schedule_follows_budget: with a time budget, the schedule after the warm-up runs over whichever
+      ends the run first, its steps or its minutes (its position is the larger of the steps taken
+      and the run's length times the share of the budget spent), so a run the budget stops on a
+      slow machine still ends its cosine decay; False: the position is the step alone (the same
+      rates on any machine, as before Round 25). Without a budget the two are the same.
     unfreeze_epoch, unfreeze_learning_rate (stage 2): until this epoch only the temporal encoder
       and head train (BatchNorm statistics frozen); then all parameters, with a fresh optimiser.
     unfreeze_batch_stats (stage 2): whether BatchNorm statistics update again after the unfreeze
@@ -42,6 +47,9 @@ class TrainConfig:
       the same range beside this one).
     init_from (stage 1): a stage-1 run folder whose weights initialise this run, e.g. the 20 deg
       model for the 10 deg model of a cascade (a warm start; the optimiser starts fresh).
+    frozen_modules: top-level modules whose parameters stay fixed for the whole run (e.g. the three
+      encoders in a cascade's warm-started runs); the backward pass does not enter them, so a step
+      is cheaper. Their BatchNorm statistics still update unless stage 2's phases freeze them.
     checkpoint_every, keep_checkpoints: save every N steps, keep the last k (plus the best).
     eval_every: validate every N steps (0: only at the end); eval_batches: cap per validation.
     """
@@ -59,6 +67,7 @@ class TrainConfig:
     epochs: int = 80
     max_steps: int | None = None
     time_budget_minutes: float | None = None
+    schedule_follows_budget: bool = True
     unfreeze_epoch: int = 30
     unfreeze_learning_rate: float = 2.5e-5
     unfreeze_batch_stats: bool = True
@@ -73,6 +82,7 @@ class TrainConfig:
     log_every: int = 10
     stage1_checkpoint: str | None = None
     init_from: str | None = None
+    frozen_modules: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         if self.stage not in (1, 2):
@@ -107,7 +117,7 @@ def _train_preset(name: str, stage: int) -> TrainConfig:
         return TrainConfig(stage=2, epochs=60, schedule="halving", halving_epochs=(10, 20), unfreeze_epoch=30)
     if name == "cpu":
         # Sized for ~30 minutes of stage 1 on a 2-core CPU (6-8.5 steps/s at batch 8; the time
-        # budget stops a slower machine early), see experiments/RESULTS.md for the measured curve (a
+        # budget stops a slower machine early, and its schedule follows the budget there), see experiments/RESULTS.md for the measured curve (a
         # shorter run leaving the cascade room in the same 30 minutes did worse on real frames, Round 24).
         # The flow loss makes the solver head's flow geometric (RESULTS.md, Rounds 5 and 11).
         if stage == 1:

@@ -61,8 +61,8 @@ def terminate_after_steps(monkeypatch, steps: int) -> None:
         step_fn = original(*args, **kwargs)
         calls = {"n": 0}
 
-        def step(state, batch):
-            result = step_fn(state, batch)
+        def step(state, batch, learning_rate):
+            result = step_fn(state, batch, learning_rate)
             calls["n"] += 1
             if calls["n"] == steps:
                 monkeypatch.setattr(loop, "make_train_step", original)

@@ -7,6 +7,7 @@ import json
 import jax
 import jax.numpy as jnp
 import numpy as np
+import optax
 import pytest
 
 from conftest import TINY_MODEL, terminate_after_steps
@@ -43,7 +44,7 @@ def test_train_steps_change_parameters_and_lower_the_loss(tiny_benchmark, stage)
     batch = fixed_batch(tiny_benchmark, config)
     model = build_model(config.model, stage)
     variables = init_variables(config.model, stage, jax.random.PRNGKey(0))
-    optimizer = make_optimizer(config.train, learning_rate_schedule(config.train, 1e-3, 10, 100))
+    optimizer = make_optimizer(config.train)
     frozen_phase = stage == 2
     trainable = loop.TEMPORAL_MODULES if frozen_phase else None
     state = create_train_state(variables, optimizer, jax.random.PRNGKey(1), trainable)
@@ -51,7 +52,7 @@ def test_train_steps_change_parameters_and_lower_the_loss(tiny_benchmark, stage)
     step = make_train_step(model, config, optimizer, freeze_batch_stats=frozen_phase)
     losses = []
     for _ in range(6):
-        state, measurements = step(state, batch)
+        state, measurements = step(state, batch, 1e-3)
         assert bool(measurements["finite"])
         assert np.isfinite(float(measurements["flow_error"])) and float(measurements["flow_error"]) > 0
         losses.append(float(measurements["loss"]))
@@ -72,14 +73,58 @@ def test_non_finite_gradients_skip_the_step(tiny_benchmark):
     batch["points"][0, 0] = np.nan
     batch["point_mask"][0, 0] = True
     model = build_model(config.model, 1)
-    optimizer = make_optimizer(config.train, learning_rate_schedule(config.train, 1e-3, 10, 100))
+    optimizer = make_optimizer(config.train)
     state = create_train_state(init_variables(config.model, 1, jax.random.PRNGKey(0)), optimizer,
                                jax.random.PRNGKey(1))
     before = jax.device_get(state)
-    state, measurements = make_train_step(model, config, optimizer)(state, batch)
+    state, measurements = make_train_step(model, config, optimizer)(state, batch, 1e-3)
     assert not bool(measurements["finite"])
     assert int(state.skipped_steps) == 1 and int(state.step) == 1
     assert leaves_equal(state.trainable, before.trainable)
+
+
+@pytest.mark.parametrize("overrides", [("train.schedule=cosine", "train.warmup_steps=30"),
+                                       ("train.schedule=cosine", "train.warmup_steps=0"),
+                                       ("train.schedule=halving", "train.halving_epochs=2,5,5"), ()])
+@pytest.mark.parametrize("start", [0, 20])
+def test_the_host_schedule_gives_optax_s_rates(overrides, start):
+    train = tiny_config(1, *overrides).train
+    base, steps_per_epoch, total = 1e-3, 10, 100
+    if train.schedule == "cosine":
+        reference = optax.warmup_cosine_decay_schedule(
+            init_value=0.0 if train.warmup_steps else base, peak_value=base,
+            warmup_steps=min(train.warmup_steps, total - start - 1), decay_steps=total - start,
+            end_value=base * train.final_lr_fraction)
+    elif train.schedule == "halving":
+        reference = optax.piecewise_constant_schedule(base, {max(e * steps_per_epoch - start, 1): 0.5 for e in (2, 5)
+                                                         if e * steps_per_epoch > start})
+    else:
+        reference = optax.constant_schedule(base)
+    ours = learning_rate_schedule(train, base, steps_per_epoch, total, start)
+    positions = np.arange(0, total - start + 5)
+    np.testing.assert_allclose([ours(float(p)) for p in positions], jax.vmap(reference)(positions), rtol=1e-5, atol=1e-12)
+    # A fractional position (the time budget's) lies between its neighbours' rates.
+    if train.schedule == "cosine":
+        assert ours(50.0) > ours(50.5) > ours(51.0)
+        assert (ours(10.0) < ours(10.5) < ours(11.0)) == bool(train.warmup_steps)
+
+
+def test_the_schedule_follows_the_time_budget_when_it_binds(tiny_benchmark, tmp_path):
+    frames = load_frames(tiny_benchmark, "train")
+
+    def position(step, seconds, *extra):
+        config = tiny_config(1, "train.max_steps=100", "train.time_budget_minutes=10", "train.warmup_steps=5", *extra)
+        trainer = loop.Trainer(config, tmp_path, frames, [], tiny_benchmark, progress=False)
+        trainer.checkpoints.close()
+        return trainer.schedule_position(step, seconds)
+
+    assert position(10, 60.0) == 10.0        # a tenth of the steps in a tenth of the budget
+    assert position(10, 300.0) == 50.0       # half the budget spent: half the schedule, whatever the step
+    assert position(60, 300.0) == 60.0       # ahead of the clock: the step
+    assert position(10, 900.0) == 100.0      # never past the end
+    assert position(4, 300.0) == 4.0          # the warm-up is in steps (the first step's compile is no warm-up)
+    assert position(10, 300.0, "train.schedule_follows_budget=false") == 10.0
+    assert position(10, 300.0, "train.time_budget_minutes=none") == 10.0
 
 
 def run_trainer(config, run_dir, root, stop_after: int | None = None, monkeypatch=None):
@@ -116,6 +161,23 @@ def test_a_cascade_model_starts_from_the_weights_it_is_given(tiny_benchmark, tmp
     start = trainer._initial_variables()
     for a, b in zip(jax.tree.leaves(start), jax.tree.leaves(source_vars)):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    trainer.checkpoints.close()
+
+
+def test_frozen_modules_keep_their_weights_while_the_rest_trains(tiny_benchmark, tmp_path):
+    source, source_vars = run_trainer(tiny_config(1, "train.max_steps=1"), tmp_path, tiny_benchmark)
+    encoders = ("rgb_encoder", "context_encoder", "depth_encoder")
+    config = tiny_config(1, "train.max_deg=10", "train.max_steps=2", f"train.init_from={source.run_dir}",
+                         "train.frozen_modules=" + ",".join(encoders))
+    assert config.train.frozen_modules == encoders
+    result, tuned = run_trainer(config, tmp_path, tiny_benchmark)
+    assert result.step == 2
+    for name, params in source_vars["params"].items():
+        assert leaves_equal(params, tuned["params"][name]) == (name in encoders), name
+    trainer = loop.Trainer(tiny_config(1, "train.frozen_modules=temporal_head"), tmp_path / "bad",
+                           load_frames(tiny_benchmark, "train"), [], tiny_benchmark, progress=False)
+    with pytest.raises(ValueError, match="lacks"):
+        trainer._trainable_modules("all", source_vars["params"])
     trainer.checkpoints.close()
 
 

@@ -12,7 +12,7 @@ from mamv2xcalib_jax import geometry as g
 from mamv2xcalib_jax.experiment import experiment_preset
 from mamv2xcalib_jax.models.network import build_model, init_variables
 from mamv2xcalib_jax.training import loop
-from mamv2xcalib_jax.training.optimizer import learning_rate_schedule, make_optimizer
+from mamv2xcalib_jax.training.optimizer import make_optimizer
 from mamv2xcalib_jax.training.state import create_train_state
 from mamv2xcalib_jax.training.step import make_train_step, target_flow
 from tests.test_training import fixed_batch, leaves_equal, tiny_config
@@ -53,7 +53,7 @@ def test_a_train_step_runs_with_each_head_and_the_flow_loss(tiny_benchmark, head
     assert config.model.temporal_residual  # the cpu preset: stage 2 fuses the per-frame head's estimates
     batch = fixed_batch(tiny_benchmark, config)
     model = build_model(config.model, stage)
-    optimizer = make_optimizer(config.train, learning_rate_schedule(config.train, 1e-3, 10, 100))
+    optimizer = make_optimizer(config.train)
     trainable = loop.TEMPORAL_MODULES if stage == 2 else None
     state = create_train_state(init_variables(config.model, stage, jax.random.PRNGKey(0)), optimizer,
                                jax.random.PRNGKey(1), trainable)
@@ -61,7 +61,7 @@ def test_a_train_step_runs_with_each_head_and_the_flow_loss(tiny_benchmark, head
     step = make_train_step(model, config, optimizer, freeze_batch_stats=stage == 2)
     losses = []
     for _ in range(3):
-        state, measurements = step(state, batch)
+        state, measurements = step(state, batch, 1e-3)
         assert bool(measurements["finite"])
         assert np.isfinite(float(measurements["flow_error"])) and float(measurements["flow_error"]) > 0
         losses.append(float(measurements["loss"]))
@@ -82,11 +82,11 @@ def test_the_paper_preset_train_step_builds_with_the_solver_heads_and_the_flow_l
         "target": jax.ShapeDtypeStruct((batch_size, 4), jnp.float32),
         "sample_mask": jax.ShapeDtypeStruct((batch_size,), jnp.float32),
     }
-    optimizer = make_optimizer(config.train, learning_rate_schedule(config.train, 1e-4, 10, 100))
+    optimizer = make_optimizer(config.train)
     state = jax.eval_shape(lambda key: create_train_state(init_variables(config.model, 1, key), optimizer, key),
                            jax.random.PRNGKey(0))
     step = make_train_step(build_model(config.model, 1), config, optimizer)
-    new_state, measurements = jax.eval_shape(step, state, batch)  # traces the whole step: no compile, no memory
+    new_state, measurements = jax.eval_shape(step, state, batch, 1e-4)  # traces the whole step: no compile, no memory
     assert jax.tree.map(lambda x: x.shape, new_state.trainable) == jax.tree.map(lambda x: x.shape, state.trainable)
     assert "confidence_head" in state.trainable and "stage1_head" in state.trainable
     assert measurements["flow_error"].shape == ()

@@ -155,11 +155,36 @@ class Trainer:
         base, start = (train.learning_rate, 0) if phase != "unfrozen" else (train.unfreeze_learning_rate,
                                                                             self.unfreeze_step)
         schedule = learning_rate_schedule(train, base, self.steps_per_epoch, self.total_steps, start)
-        return make_optimizer(train, schedule), schedule, start
+        return make_optimizer(train), schedule, start
+
+    def schedule_position(self, step: int, train_seconds: float) -> float:
+        """The run's position in its schedule: ``step``, or, with ``train.schedule_follows_budget``
+        and a time budget, once the warm-up's steps are done, the run's length times the share of the
+        budget spent if that is further on (never past the end). The warm-up stays in steps, so that
+        the first step's compile time does not use it up."""
+        train = self.config.train
+        if not (train.schedule_follows_budget and train.time_budget_minutes) or step < train.warmup_steps:
+            return float(step)
+        spent = train_seconds / (train.time_budget_minutes * 60)
+        return min(max(float(step), spent * self.total_steps), float(self.total_steps))
+
+    def _trainable_modules(self, phase: str, params: dict) -> tuple[str, ...] | None:
+        """The modules that get gradients in ``phase`` (None: all), less ``train.frozen_modules``."""
+        frozen = self.config.train.frozen_modules
+        unknown = sorted(set(frozen) - set(params))
+        if unknown:
+            raise ValueError(f"train.frozen_modules names {unknown}, which this network lacks; it has {sorted(params)}")
+        if phase != "frozen" and not frozen:
+            return None
+        names = TEMPORAL_MODULES if phase == "frozen" else tuple(sorted(params))
+        trainable = tuple(name for name in names if name not in frozen)
+        if not trainable:
+            raise ValueError(f"train.frozen_modules {list(frozen)} leaves nothing to train in the {phase} phase")
+        return trainable
 
     def _fresh_state(self, phase: str, variables: dict, step: int) -> TrainState:
         optimizer, _, _ = self._optimizer(phase)
-        trainable = TEMPORAL_MODULES if phase == "frozen" else None
+        trainable = self._trainable_modules(phase, variables["params"])
         rng = jax.random.fold_in(jax.random.PRNGKey(self.config.train.seed), step)
         return create_train_state(variables, optimizer, rng, trainable, step=step)
 
@@ -261,7 +286,9 @@ class Trainer:
                                                   freeze_batch_stats=self._freezes_batch_stats(phase))
                         log.info("step %d: all parameters unfrozen", step)
                     batch = shard_batch(next(batches), self.mesh)
-                    state, measurements = step_fn(state, batch)
+                    position = self.schedule_position(step, train_seconds + time.perf_counter() - tick)
+                    learning_rate = schedule(position - phase_start)
+                    state, measurements = step_fn(state, batch, learning_rate)
                     step += 1
                     window.append(measurements)
                     if step % train.log_every == 0 or step == self.total_steps:
@@ -274,7 +301,7 @@ class Trainer:
                             "error_deg": float(np.mean([v["error_deg"] for v in values])),
                             "grad_norm": float(np.mean([v["grad_norm"] for v in values])),
                             "flow_error": float(np.mean([v["flow_error"] for v in values])),
-                            "lr": float(schedule(step - phase_start)),
+                            "lr": learning_rate,
                             "steps_per_sec": len(values) / max(now - tick, 1e-9),
                             "skipped_steps": int(state.skipped_steps),
                             "train_seconds": train_seconds,

@@ -44,8 +44,12 @@ def target_flow(batch: Batch, config: ExperimentConfig) -> jax.Array:
 
 
 def make_train_step(model: nn.Module, config: ExperimentConfig, optimizer: optax.GradientTransformation,
-                    freeze_batch_stats: bool = False) -> Callable[[TrainState, Batch], tuple[TrainState, dict]]:
-    """A jitted ``step(state, batch) -> (state, measurements)`` with the state donated.
+                    freeze_batch_stats: bool = False) -> Callable[[TrainState, Batch, float], tuple[TrainState, dict]]:
+    """A jitted ``step(state, batch, learning_rate) -> (state, measurements)`` with the state donated.
+
+    ``optimizer`` gives the update direction (``training.optimizer.make_optimizer``); the step moves
+    the parameters by minus ``learning_rate`` (a [] float, traced: a new rate does not recompile)
+    times it.
 
     A step whose loss or gradients are not finite leaves parameters, statistics and optimiser
     state unchanged and increments ``skipped_steps``. The measurements: loss, grad_norm, error_deg
@@ -74,14 +78,14 @@ def make_train_step(model: nn.Module, config: ExperimentConfig, optimizer: optax
             loss = loss + train.flow_weight * flow_sequence_loss(output.flows, flow_target, train.gamma, weights)
         return loss, (output, flow_target, updates.get("batch_stats", state.batch_stats))
 
-    def step(state: TrainState, batch: Batch) -> tuple[TrainState, dict]:
+    def step(state: TrainState, batch: Batch, learning_rate: jax.Array | float) -> tuple[TrainState, dict]:
         dropout_key, next_rng = jax.random.split(state.rng)
         (loss, (output, flow_target, batch_stats)), grads = jax.value_and_grad(loss_fn, has_aux=True)(
             state.trainable, state, batch, dropout_key)
         grad_norm = optax.tree.norm(grads)
         finite = jnp.isfinite(loss) & jnp.isfinite(grad_norm)
-        updates, opt_state = optimizer.update(grads, state.opt_state, state.trainable)
-        trainable = optax.apply_updates(state.trainable, updates)
+        direction, opt_state = optimizer.update(grads, state.opt_state, state.trainable)
+        trainable = jax.tree.map(lambda p, d: p - learning_rate * d, state.trainable, direction)
         keep = lambda new, old: jax.tree.map(lambda n, o: jnp.where(finite, n, o), new, old)  # noqa: E731
         if freeze_batch_stats:
             batch_stats = state.batch_stats

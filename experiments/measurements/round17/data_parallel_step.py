@@ -21,14 +21,14 @@ loader.close()
 mesh = data_mesh()
 batches = [shard_batch(b, mesh) for b in host]
 model = build_model(config.model, 1)
-optimizer = make_optimizer(config.train, lambda step: config.train.learning_rate)
+optimizer = make_optimizer(config.train)
 state = replicate(create_train_state(init_variables(config.model, 1, jax.random.key(0)), optimizer, jax.random.key(1)), mesh)
 step_fn = make_train_step(model, config, optimizer)
-t = time.perf_counter(); state, m = step_fn(state, batches[0]); jax.block_until_ready(state); print("first step %.1f s" % (time.perf_counter() - t))
+t = time.perf_counter(); state, m = step_fn(state, batches[0], config.train.learning_rate); jax.block_until_ready(state); print("first step %.1f s" % (time.perf_counter() - t))
 for b in batches[1:3]:
-    state, m = step_fn(state, b)
+    state, m = step_fn(state, b, config.train.learning_rate)
 jax.block_until_ready(state)
 times = []
 for b in batches[3:]:
-    t = time.perf_counter(); state, m = step_fn(state, b); jax.block_until_ready(state); times.append(time.perf_counter() - t)
+    t = time.perf_counter(); state, m = step_fn(state, b, config.train.learning_rate); jax.block_until_ready(state); times.append(time.perf_counter() - t)
 print(f"{jax.device_count()} device(s): median {statistics.median(times)*1e3:.1f} ms, mean {statistics.mean(times)*1e3:.1f} ms, loss {float(m['loss']):.4f}")
