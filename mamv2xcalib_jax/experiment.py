@@ -33,8 +33,9 @@ class TrainConfig:
     schedule_follows_budget: with a time budget, the schedule after the warm-up runs over whichever
       ends the run first, its steps or its minutes (its position is the larger of the steps taken
       and the run's length times the share of the budget spent), so a run the budget stops on a
-      slow machine still ends its cosine decay; False: the position is the step alone (the same
-      rates on any machine, as before Round 25). Without a budget the two are the same.
+      slow machine still ends its cosine decay. False (the default): the position is the step
+      alone, the same rates on any machine; on a slow machine the default run stopped at 6,680 of
+      its 14,000 steps did better without the decay than with it (RESULTS.md, Round 25).
     unfreeze_epoch, unfreeze_learning_rate (stage 2): until this epoch only the temporal encoder
       and head train (BatchNorm statistics frozen); then all parameters, with a fresh optimiser.
     unfreeze_batch_stats (stage 2): whether BatchNorm statistics update again after the unfreeze
@@ -67,7 +68,7 @@ class TrainConfig:
     epochs: int = 80
     max_steps: int | None = None
     time_budget_minutes: float | None = None
-    schedule_follows_budget: bool = True
+    schedule_follows_budget: bool = False
     unfreeze_epoch: int = 30
     unfreeze_learning_rate: float = 2.5e-5
     unfreeze_batch_stats: bool = True
@@ -117,7 +118,7 @@ def _train_preset(name: str, stage: int) -> TrainConfig:
         return TrainConfig(stage=2, epochs=60, schedule="halving", halving_epochs=(10, 20), unfreeze_epoch=30)
     if name == "cpu":
         # Sized for ~30 minutes of stage 1 on a 2-core CPU (6-8.5 steps/s at batch 8; the time
-        # budget stops a slower machine early, and its schedule follows the budget there), see experiments/RESULTS.md for the measured curve (a
+        # budget stops a slower machine early), see experiments/RESULTS.md for the measured curve (a
         # shorter run leaving the cascade room in the same 30 minutes did worse on real frames, Round 24).
         # The flow loss makes the solver head's flow geometric (RESULTS.md, Rounds 5 and 11).
         if stage == 1:

@@ -113,7 +113,8 @@ def test_the_schedule_follows_the_time_budget_when_it_binds(tiny_benchmark, tmp_
     frames = load_frames(tiny_benchmark, "train")
 
     def position(step, seconds, *extra):
-        config = tiny_config(1, "train.max_steps=100", "train.time_budget_minutes=10", "train.warmup_steps=5", *extra)
+        config = tiny_config(1, "train.max_steps=100", "train.time_budget_minutes=10", "train.warmup_steps=5",
+                             "train.schedule_follows_budget=true", *extra)
         trainer = loop.Trainer(config, tmp_path, frames, [], tiny_benchmark, progress=False)
         trainer.checkpoints.close()
         return trainer.schedule_position(step, seconds)
