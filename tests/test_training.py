@@ -182,6 +182,18 @@ def test_frozen_modules_keep_their_weights_while_the_rest_trains(tiny_benchmark,
     trainer.checkpoints.close()
 
 
+def test_a_run_whose_checkpoints_do_not_restore_stops_rather_than_starting_over(tiny_benchmark, tmp_path):
+    run_trainer(tiny_config(1, "train.max_steps=1"), tmp_path, tiny_benchmark)
+    written = (tmp_path / "stage1_20deg" / "config.json").read_text()
+    other_split = tiny_config(1, "train.max_steps=2", "train.frozen_modules=rgb_encoder")  # another train state
+    trainer = loop.Trainer(other_split, tmp_path, load_frames(tiny_benchmark, "train"), [], tiny_benchmark,
+                           progress=False)
+    with pytest.raises(RuntimeError, match="newest step 1.*cannot restore"):
+        trainer.run()
+    assert (tmp_path / "stage1_20deg" / "checkpoints" / "last" / "1").exists()
+    assert (tmp_path / "stage1_20deg" / "config.json").read_text() == written
+
+
 def test_stage2_on_a_solver_head_starts_from_every_stage1_module_and_refuses_another_head(tiny_benchmark, tmp_path):
     _, stage1 = run_trainer(tiny_config(1, "train.max_steps=1", "model.rotation_head=regress+solver"), tmp_path,
                             tiny_benchmark)

@@ -222,10 +222,17 @@ class Trainer:
                 lambda: init_variables(self.config.model, self.config.train.stage, jax.random.PRNGKey(0)))
             abstract = jax.eval_shape(lambda v: self._fresh_state(phase, v, 0), abstract_variables)
             restored = self.checkpoints.restore(abstract, which="last")
-            if restored is not None:
-                state, record, step = restored
-                log.info("resumed from step %d in %s", step, self.run_dir)
-                return state, record
+            if restored is None:  # starting over would bury them: stop and say so
+                self.checkpoints.close()
+                raise RuntimeError(
+                    f"{self.run_dir / 'checkpoints'} holds checkpoints (newest step {self.checkpoints.latest_step()}) "
+                    f"that this code and config cannot restore (see the warnings above: another version of "
+                    f"mamv2xcalib-jax, or a config that splits or shapes the train state differently, e.g. "
+                    f"train.frozen_modules); resume with the code and config that wrote them, or move that folder "
+                    f"away to train from scratch")
+            state, record, step = restored
+            log.info("resumed from step %d in %s", step, self.run_dir)
+            return state, record
         variables = self._initial_variables()
         return self._fresh_state(self._phase(0), variables, 0), {"train_seconds": 0.0, "last_val_error": None}
 
@@ -245,10 +252,10 @@ class Trainer:
     # --- the loop -----------------------------------------------------------------------------
     def run(self) -> TrainResult:
         config, train = self.config, self.config.train
+        state, record = self._restore_or_init()  # first: a run that cannot resume keeps its files
         (self.run_dir / "config.json").write_text(json.dumps(to_dict(config), indent=2))
         (self.run_dir / TRAINING_DATA_FILE).write_text(
             json.dumps(training_data_record(self.data_root, self.train_frames), indent=1))
-        state, record = self._restore_or_init()
         start = int(state.step)
         train_seconds = float(record.get("train_seconds", 0.0))
         last_val = record.get("last_val_error")
