@@ -223,9 +223,10 @@ class Trainer:
             abstract = jax.eval_shape(lambda v: self._fresh_state(phase, v, 0), abstract_variables)
             restored = self.checkpoints.restore(abstract, which="last")
             if restored is None:  # starting over would bury them: stop and say so
+                newest = self.checkpoints.latest_step()
                 self.checkpoints.close()
                 raise RuntimeError(
-                    f"{self.run_dir / 'checkpoints'} holds checkpoints (newest step {self.checkpoints.latest_step()}) "
+                    f"{self.run_dir / 'checkpoints'} holds checkpoints (newest step {newest}) "
                     f"that this code and config cannot restore (see the warnings above: another version of "
                     f"mamv2xcalib-jax, or a config that splits or shapes the train state differently, e.g. "
                     f"train.frozen_modules); resume with the code and config that wrote them, or move that folder "
