@@ -38,6 +38,8 @@ class TrainConfig:
       its 14,000 steps did better without the decay than with it (RESULTS.md, Round 25).
     unfreeze_epoch, unfreeze_learning_rate (stage 2): until this epoch only the temporal encoder
       and head train (BatchNorm statistics frozen); then all parameters, with a fresh optimiser.
+    unfreeze_step (stage 2): the unfreeze's step instead of ``unfreeze_epoch``'s (it wins when
+      set), so that a run of ``max_steps`` unfreezes at the same step whatever the dataset's size.
     unfreeze_batch_stats (stage 2): whether BatchNorm statistics update again after the unfreeze
       (False keeps the stage-1 statistics for the whole run).
     gamma, rotation_weight, point_weight: the losses' weights.
@@ -70,6 +72,7 @@ class TrainConfig:
     time_budget_minutes: float | None = None
     schedule_follows_budget: bool = False
     unfreeze_epoch: int = 30
+    unfreeze_step: int | None = None
     unfreeze_learning_rate: float = 2.5e-5
     unfreeze_batch_stats: bool = True
     gamma: float = 0.8
@@ -94,6 +97,8 @@ class TrainConfig:
             raise ValueError(f"train.max_deg must be positive, got {self.max_deg}")
         if self.flow_weight < 0:
             raise ValueError(f"train.flow_weight must be >= 0, got {self.flow_weight}")
+        if self.unfreeze_step is not None and self.unfreeze_step < 0:
+            raise ValueError(f"train.unfreeze_step must be >= 0 (or none), got {self.unfreeze_step}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -125,10 +130,10 @@ def _train_preset(name: str, stage: int) -> TrainConfig:
             return TrainConfig(stage=1, learning_rate=5e-4, schedule="cosine", warmup_steps=300,
                                max_steps=14000, time_budget_minutes=30.0, checkpoint_every=1000, eval_every=2000,
                                log_every=20, flow_weight=0.5)
-        # Stage 2: about 1,500 frozen-phase steps (18 epochs of 84 sequence batches), then all
-        # parameters at the lower rate.
+        # Stage 2: 1,500 frozen-phase steps, then all parameters at the lower rate. (As 18 epochs, the
+        # unfreeze of Rounds 1-25, it came after the run's end on the 320-drive benchmarks: RESULTS.md, Round 26.)
         return TrainConfig(stage=2, learning_rate=3e-4, schedule="cosine", warmup_steps=100, max_steps=3000,
-                           unfreeze_epoch=18, unfreeze_learning_rate=5e-5, time_budget_minutes=20.0,
+                           unfreeze_step=1500, unfreeze_learning_rate=5e-5, time_budget_minutes=20.0,
                            checkpoint_every=500, eval_every=1000, log_every=20, flow_weight=0.5)
     raise KeyError(f"unknown preset {name!r}; choose from {', '.join(PRESET_NAMES)}")
 

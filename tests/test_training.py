@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import logging
 
 import jax
 import jax.numpy as jnp
@@ -217,12 +218,13 @@ def test_stage2_on_a_solver_head_starts_from_every_stage1_module_and_refuses_ano
 @pytest.mark.parametrize("unfreeze_batch_stats", [True, False])
 def test_stage2_unfreezes_everything_and_batch_stats_only_when_asked(tiny_benchmark, tmp_path, unfreeze_batch_stats):
     _, stage1 = run_trainer(tiny_config(1, "train.max_steps=1"), tmp_path, tiny_benchmark)
-    config = tiny_config(2, "train.unfreeze_epoch=1", f"train.unfreeze_batch_stats={unfreeze_batch_stats}")
+    by_epoch = ("train.unfreeze_step=none", "train.unfreeze_epoch=1")
+    config = tiny_config(2, *by_epoch, f"train.unfreeze_batch_stats={unfreeze_batch_stats}")
     trainer = loop.Trainer(config, tmp_path, load_frames(tiny_benchmark, "train"), [], tiny_benchmark,
                            progress=False)
     steps = trainer.unfreeze_step + 2
     trainer.checkpoints.close()
-    result, stage2 = run_trainer(tiny_config(2, "train.unfreeze_epoch=1", f"train.max_steps={steps}",
+    result, stage2 = run_trainer(tiny_config(2, *by_epoch, f"train.max_steps={steps}",
                                              f"train.unfreeze_batch_stats={unfreeze_batch_stats}"),
                                  tmp_path, tiny_benchmark)
     assert result.step == steps
@@ -230,6 +232,28 @@ def test_stage2_unfreezes_everything_and_batch_stats_only_when_asked(tiny_benchm
     for name, params in stage1["params"].items():
         assert not leaves_equal(params, stage2["params"][name]), name
     assert leaves_equal(stage1["batch_stats"], stage2["batch_stats"]) != unfreeze_batch_stats
+
+
+def test_stage2_unfreeze_step_wins_over_the_epoch_and_a_run_that_never_unfreezes_says_so(tiny_benchmark, tmp_path,
+                                                                                         caplog):
+    frames = load_frames(tiny_benchmark, "train")
+
+    def trainer(name, *extra):
+        made = loop.Trainer(tiny_config(2, *extra), tmp_path / name, frames, [], tiny_benchmark, progress=False)
+        made.checkpoints.close()
+        return made
+
+    by_epoch = trainer("epoch", "train.unfreeze_step=none", "train.unfreeze_epoch=2", "train.max_steps=1000")
+    assert by_epoch.unfreeze_step == 2 * by_epoch.steps_per_epoch
+    caplog.clear()
+    with caplog.at_level(logging.WARNING):
+        by_step = trainer("step", "train.unfreeze_epoch=2", "train.unfreeze_step=3", "train.max_steps=5")
+        assert [by_step._phase(step) for step in range(5)] == ["frozen"] * 3 + ["unfrozen"] * 2
+        assert "never unfreezes" not in caplog.text
+        trainer("never", "train.unfreeze_step=5", "train.max_steps=5")
+    assert "never unfreezes: its unfreeze at step 5" in caplog.text and "last step, 5" in caplog.text
+    with pytest.raises(ValueError, match="unfreeze_step must be >= 0"):
+        tiny_config(2, "train.unfreeze_step=-1")
 
 
 def test_metrics_log_of_a_resumed_run_drops_the_steps_after_its_checkpoint(tmp_path):

@@ -136,7 +136,15 @@ class Trainer:
                                            config.train.max_deg).steps_per_epoch
         train = config.train
         self.total_steps = train.max_steps if train.max_steps is not None else train.epochs * self.steps_per_epoch
-        self.unfreeze_step = train.unfreeze_epoch * self.steps_per_epoch if train.stage == 2 else 0
+        self.unfreeze_step = 0
+        if train.stage == 2:
+            self.unfreeze_step = (train.unfreeze_step if train.unfreeze_step is not None
+                                  else train.unfreeze_epoch * self.steps_per_epoch)
+            if self.unfreeze_step >= self.total_steps:
+                log.warning("stage 2 never unfreezes: its unfreeze at step %d (train.unfreeze_epoch %d x %d steps "
+                            "per epoch, or train.unfreeze_step) is not before the run's last step, %d; only the "
+                            "temporal encoder and head train", self.unfreeze_step, train.unfreeze_epoch,
+                            self.steps_per_epoch, self.total_steps)
         self.checkpoints = RunCheckpoints(self.run_dir / "checkpoints", keep=train.keep_checkpoints)
 
     # --- phases -------------------------------------------------------------------------------
