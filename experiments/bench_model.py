@@ -29,7 +29,7 @@ import optax
 from mamv2xcalib_jax.config import override
 from mamv2xcalib_jax.losses import calibration_loss, sequence_loss
 from mamv2xcalib_jax.models.config import model_preset
-from mamv2xcalib_jax.models.network import build_model, example_inputs, init_variables
+from mamv2xcalib_jax.models.network import build_model, example_inputs, example_intrinsics, init_variables
 
 MATMUL_CEILING_GFLOPS = 270.0
 # (preset, case) -> the release's seconds on this machine kind, 2 threads, batch 1: the
@@ -69,45 +69,48 @@ def measure(fn, args, repeats: int) -> dict:
 
 
 def _batch(config, stage: int, batch: int):
+    """Random (image, depth, intrinsics, unit target quaternion) of the stage's input shapes."""
     image, depth = example_inputs(config, stage, batch=batch)
     keys = jax.random.split(jax.random.key(1), 3)
     target = jax.random.normal(keys[2], (batch, 4))
     return (jax.random.normal(keys[0], image.shape), jax.random.uniform(keys[1], depth.shape),
-            target / jnp.linalg.norm(target, axis=-1, keepdims=True))
+            example_intrinsics(config, stage, batch), target / jnp.linalg.norm(target, axis=-1, keepdims=True))
 
 
 def cases(config, stage: int, batch: int = 1):
     """Yield (name, jitted function, args) for the stage's forward and train step at ``batch``."""
     model = build_model(config, stage)
     variables = init_variables(config, stage, jax.random.key(0))
-    image, depth, target = _batch(config, stage, batch)
+    image, depth, intrinsics, target = _batch(config, stage, batch)
     optimizer = optax.chain(optax.clip_by_global_norm(1.0), optax.adam(1e-4))
 
-    forward = jax.jit(lambda v, i, d: model.apply(v, i, d, train=False))
-    yield f"stage-{stage} forward", forward, (variables, image, depth)
+    # The solver heads (the cpu preset's regress+solver) need the camera matrix; the others ignore it.
+    forward = jax.jit(lambda v, i, d, k: model.apply(v, i, d, train=False, intrinsics=k))
+    yield f"stage-{stage} forward", forward, (variables, image, depth, intrinsics)
 
     def train_step_case(name, loss_fn, trainable):
-        def train_step(params, opt_state, batch_stats, i, d, key):
-            (loss, batch_stats), grads = jax.value_and_grad(loss_fn, has_aux=True)(params, batch_stats, i, d, key)
+        def train_step(params, opt_state, batch_stats, i, d, k, key):
+            (loss, batch_stats), grads = jax.value_and_grad(loss_fn, has_aux=True)(params, batch_stats, i, d, k, key)
             updates, opt_state = optimizer.update(grads, opt_state, params)
             return optax.apply_updates(params, updates), opt_state, batch_stats, loss
 
-        args = (trainable, optimizer.init(trainable), variables["batch_stats"], image, depth, jax.random.key(2))
+        args = (trainable, optimizer.init(trainable), variables["batch_stats"], image, depth, intrinsics,
+                jax.random.key(2))
         return name, jax.jit(train_step), args
 
     if stage == 1:
-        def loss_fn(params, batch_stats, i, d, key):
+        def loss_fn(params, batch_stats, i, d, k, key):
             out, state = model.apply({"params": params, "batch_stats": batch_stats}, i, d, train=True,
-                                     mutable=["batch_stats"], rngs={"dropout": key})
+                                     intrinsics=k, mutable=["batch_stats"], rngs={"dropout": key})
             return sequence_loss(out.quaternions, target), state["batch_stats"]
 
         yield train_step_case("stage-1 train step", loss_fn, variables["params"])
         return
 
     def stage2_loss(frozen: dict, freeze_batch_stats: bool):
-        def loss_fn(params, batch_stats, i, d, key):
+        def loss_fn(params, batch_stats, i, d, k, key):
             out, state = model.apply({"params": {**frozen, **params}, "batch_stats": batch_stats}, i, d, train=True,
-                                     freeze_batch_stats=freeze_batch_stats, mutable=["batch_stats"],
+                                     freeze_batch_stats=freeze_batch_stats, intrinsics=k, mutable=["batch_stats"],
                                      rngs={"dropout": key})
             return jnp.mean(calibration_loss(out.quaternion, target)), state["batch_stats"]
         return loss_fn
