@@ -138,13 +138,15 @@ class Trainer:
         self.total_steps = train.max_steps if train.max_steps is not None else train.epochs * self.steps_per_epoch
         self.unfreeze_step = 0
         if train.stage == 2:
-            self.unfreeze_step = (train.unfreeze_step if train.unfreeze_step is not None
-                                  else train.unfreeze_epoch * self.steps_per_epoch)
+            if train.unfreeze_step is not None:
+                self.unfreeze_step, source = train.unfreeze_step, "train.unfreeze_step"
+            else:
+                self.unfreeze_step = train.unfreeze_epoch * self.steps_per_epoch
+                source = f"train.unfreeze_epoch {train.unfreeze_epoch} x {self.steps_per_epoch} steps per epoch"
             if self.unfreeze_step >= self.total_steps:
-                log.warning("stage 2 never unfreezes: its unfreeze at step %d (train.unfreeze_epoch %d x %d steps "
-                            "per epoch, or train.unfreeze_step) is not before the run's last step, %d; only the "
-                            "temporal encoder and head train", self.unfreeze_step, train.unfreeze_epoch,
-                            self.steps_per_epoch, self.total_steps)
+                log.warning("stage 2 never unfreezes: its unfreeze at step %d (%s) is not before the run's last "
+                            "step, %d; only the temporal encoder and head train", self.unfreeze_step, source,
+                            self.total_steps)
         self.checkpoints = RunCheckpoints(self.run_dir / "checkpoints", keep=train.keep_checkpoints)
 
     # --- phases -------------------------------------------------------------------------------
