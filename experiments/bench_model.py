@@ -53,11 +53,11 @@ def _flops(compiled) -> float:
 
 
 def measure(fn, args, repeats: int) -> dict:
-    """Compile ``fn`` (jitted) for ``args``, warm up once, time ``repeats`` runs."""
+    """Compile ``fn`` (jitted) for ``args``, warm up once, time ``repeats`` runs; ``output`` is the warm-up's."""
     start = time.perf_counter()
     compiled = fn.lower(*args).compile()
     compile_s = time.perf_counter() - start
-    jax.block_until_ready(compiled(*args))
+    output = jax.block_until_ready(compiled(*args))
     runs = []
     for _ in range(repeats):
         start = time.perf_counter()
@@ -65,7 +65,8 @@ def measure(fn, args, repeats: int) -> dict:
         runs.append(time.perf_counter() - start)
     median = statistics.median(runs)
     flops = _flops(compiled)
-    return {"compile_s": compile_s, "median_s": median, "gflops": flops / 1e9, "gflop_per_s": flops / 1e9 / median}
+    return {"compile_s": compile_s, "median_s": median, "gflops": flops / 1e9, "gflop_per_s": flops / 1e9 / median,
+            "output": output}
 
 
 def _batch(config, stage: int, batch: int):

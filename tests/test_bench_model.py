@@ -23,7 +23,7 @@ def test_every_bench_case_runs_with_the_cpu_preset_head(stage, expected):
     for name, fn, args in cases(config, stage):
         timing = measure(fn, args, repeats=1)
         assert timing["median_s"] > 0 and timing["gflops"] > 0
-        values = [np.asarray(leaf) for leaf in jax.tree.leaves(fn(*args))]
+        values = [np.asarray(leaf) for leaf in jax.tree.leaves(timing["output"])]
         values = [value for value in values if np.issubdtype(value.dtype, np.floating)]
         assert values and all(np.isfinite(value).all() for value in values), name
         names.append(name)
