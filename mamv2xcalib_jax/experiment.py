@@ -16,6 +16,7 @@ from typing import Literal
 from mamv2xcalib_jax.config import from_dict, override, to_dict
 from mamv2xcalib_jax.models.config import ModelConfig, model_preset
 from mamv2xcalib_jax.pipeline.config import DataConfig, data_preset
+from mamv2xcalib_jax.pipeline.perturbations import check_range_fractions
 
 
 @dataclasses.dataclass(frozen=True)
@@ -23,7 +24,12 @@ class TrainConfig:
     """Optimisation, schedule, checkpointing and logging of one training run.
 
     stage: 1 (single frame, per-iteration sequence loss) or 2 (temporal, from a stage-1 checkpoint).
-    max_deg: the perturbation range this model is trained for (one model per range).
+    max_deg: the perturbation range this model is trained for (one model per range), and the
+      range it is validated at.
+    range_fractions: each training sample's perturbation bound is ``max_deg`` times one of these,
+      chosen uniformly per sample; (1.0,) (the default): every sample at +-max_deg, the release's.
+      E.g. (1.0, 0.5, 0.25) trains one model on the three ranges of the 20 -> 10 -> 5 deg cascade,
+      to be applied several times in a row (``eval --models stage1_20deg stage1_20deg ...``).
     learning_rate, weight_decay, grad_clip: Adam with L2 weight decay (PyTorch's Adam
       ``weight_decay``), gradients clipped to this global norm first.
     schedule: "constant"; "halving" (halve at each of ``halving_epochs``); "cosine" (linear warm-up
@@ -59,6 +65,7 @@ class TrainConfig:
 
     stage: int = 1
     max_deg: float = 20.0
+    range_fractions: tuple[float, ...] = (1.0,)
     seed: int = 0
     learning_rate: float = 1e-4
     weight_decay: float = 5e-6
@@ -95,6 +102,7 @@ class TrainConfig:
             raise ValueError(f"train.schedule must be constant, halving or cosine, got {self.schedule!r}")
         if self.max_deg <= 0:
             raise ValueError(f"train.max_deg must be positive, got {self.max_deg}")
+        check_range_fractions(self.range_fractions)
         if self.flow_weight < 0:
             raise ValueError(f"train.flow_weight must be >= 0, got {self.flow_weight}")
         if self.unfreeze_step is not None and self.unfreeze_step < 0:

@@ -283,6 +283,36 @@ def test_training_angles_depend_on_seed_epoch_and_index():
     assert len(np.unique(a[:, 0])) == 10
 
 
+def test_training_angles_with_range_fractions_scale_each_row_by_one_of_them():
+    full = training_angles(3, 2, 600, 20.0)
+    mixed = training_angles(3, 2, 600, 20.0, (1.0, 0.5, 0.25))
+    np.testing.assert_array_equal(full, training_angles(3, 2, 600, 20.0, (1.0,)))  # the default is one fraction
+    # Row by row the mixed draw is the full-range draw times a single fraction, so uniform in +-20 * it.
+    ratio = mixed / full
+    np.testing.assert_allclose(ratio, np.broadcast_to(ratio[:, :1], ratio.shape), rtol=1e-12)
+    chosen = ratio[:, 0]
+    assert set(np.round(chosen, 12)) == {1.0, 0.5, 0.25}
+    assert all(abs(np.mean(np.isclose(chosen, f)) - 1 / 3) < 0.06 for f in (1.0, 0.5, 0.25))
+    assert np.all(np.abs(mixed) <= 20.0 * chosen[:, None])
+    np.testing.assert_array_equal(training_angles(3, 2, 600, 20.0, (0.5,)), full * 0.5)
+    for bad in ((), (0.0, 1.0), (1.5,), (-0.5,)):
+        with pytest.raises(ValueError, match="range fractions"):
+            training_angles(3, 2, 600, 20.0, bad)
+
+
+def test_training_loader_draws_from_its_range_fractions_and_evaluation_stays_at_max_deg(tmp_path):
+    frames = write_frames(tmp_path, 7)
+    config = dataclasses.replace(CONFIG, batch_size=7)
+    with BatchLoader(frames, config, "train", seed=0, max_deg=20.0, range_fractions=(0.1,)) as loader:
+        angles = np.degrees(np.asarray(matrix_to_euler_xyz(jnp.asarray(loader.batch(0)["rotation"]))))
+    assert np.all(np.abs(angles) <= 2.0 + 1e-3) and np.abs(angles).max() > 0.5
+    with BatchLoader(frames, config, "val", seed=0, max_deg=20.0, range_fractions=(0.1,)) as evaluation:
+        angles = np.degrees(np.asarray(matrix_to_euler_xyz(jnp.asarray(evaluation.batch(0)["rotation"]))))
+    assert np.abs(angles).max() > 2.0
+    with pytest.raises(ValueError, match="range fractions"):
+        BatchLoader(frames, config, "train", seed=0, max_deg=20.0, range_fractions=())
+
+
 @pytest.mark.parametrize("frames", [1, 3])
 def test_perturbed_depth_matches_depth_map_per_sample(frames):
     rng = np.random.default_rng(0)

@@ -14,6 +14,7 @@ import pytest
 from conftest import TINY_MODEL, terminate_after_steps
 from mamv2xcalib_jax.checkpoints import restore_variables
 from mamv2xcalib_jax.experiment import experiment_preset
+from mamv2xcalib_jax.geometry import matrix_to_euler_xyz
 from mamv2xcalib_jax.models.network import build_model, init_variables
 from mamv2xcalib_jax.pipeline.loader import BatchLoader
 from mamv2xcalib_jax.readers import load_frames
@@ -254,6 +255,19 @@ def test_stage2_unfreeze_step_wins_over_the_epoch_and_a_run_that_never_unfreezes
     assert "never unfreezes: its unfreeze at step 5" in caplog.text and "last step, 5" in caplog.text
     with pytest.raises(ValueError, match="unfreeze_step must be >= 0"):
         tiny_config(2, "train.unfreeze_step=-1")
+
+
+def test_the_trainer_perturbs_its_batches_within_its_range_fractions(tiny_benchmark, tmp_path):
+    frames = load_frames(tiny_benchmark, "train")
+    trainer = loop.Trainer(tiny_config(1, "train.max_deg=20", "train.range_fractions=0.05"), tmp_path, frames, [],
+                           tiny_benchmark, progress=False)
+    trainer.checkpoints.close()
+    with trainer.training_loader() as loader:
+        rotation = jnp.asarray(next(iter(loader))["rotation"])
+    angles = np.degrees(np.asarray(matrix_to_euler_xyz(rotation)))
+    assert np.all(np.abs(angles) <= 1.0 + 1e-3) and np.abs(angles).max() > 0.1
+    with pytest.raises(ValueError, match="range fractions"):
+        tiny_config(1, "train.range_fractions=0.5,2")
 
 
 def test_metrics_log_of_a_resumed_run_drops_the_steps_after_its_checkpoint(tmp_path):

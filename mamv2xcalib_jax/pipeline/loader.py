@@ -40,7 +40,13 @@ from tqdm import tqdm
 from mamv2xcalib_jax.pipeline.augment import (augment_images, augment_rng, augmentation_enabled, mirror_drawn,
                                               mirror_samples, zoom_drawn, zoom_sample)
 from mamv2xcalib_jax.pipeline.config import DataConfig
-from mamv2xcalib_jax.pipeline.perturbations import eval_angles, largest_rotation_deg, rotation_and_target, training_angles
+from mamv2xcalib_jax.pipeline.perturbations import (
+    check_range_fractions,
+    eval_angles,
+    largest_rotation_deg,
+    rotation_and_target,
+    training_angles,
+)
 from mamv2xcalib_jax.pipeline.samples import BAD_FILE, FrameSkipped, PipelineStats, PreparedFrame, on_host, prepare_frame
 from mamv2xcalib_jax.pipeline.sequences import consecutive_sequences
 from mamv2xcalib_jax.readers.records import DataError, FrameRecord, data_error
@@ -161,6 +167,8 @@ class BatchLoader:
       split: "train", "val" or "test".
       seed: non-negative int.
       max_deg: perturbation bound (degrees) of each Euler angle.
+      range_fractions: training only: each sample's bound is max_deg times one of these, chosen
+        per sample (perturbations.training_angles); val/test stay at max_deg.
       start_step: first training step (resume).
       perturbation_dir: where val/test perturbation files live (DATA/perturbations); None draws
         the same perturbations from the seed without storing them.
@@ -182,6 +190,7 @@ class BatchLoader:
         split: str,
         seed: int,
         max_deg: float,
+        range_fractions: tuple[float, ...] = (1.0,),
         start_step: int = 0,
         perturbation_dir=None,
         pad_to_multiple: int = 1,
@@ -197,7 +206,9 @@ class BatchLoader:
                 f"need seed >= 0, start_step >= 0, pad_to_multiple >= 1, max_deg > 0; got {seed}, {start_step}, "
                 f"{pad_to_multiple}, {max_deg}"
             )
+        check_range_fractions(range_fractions)
         self.config, self.split, self.seed, self.max_deg = config, split, int(seed), float(max_deg)
+        self.range_fractions = tuple(float(f) for f in range_fractions)
         self.start_step, self.progress = int(start_step), progress
         self.training = split == "train" and not one_pass
         bound = config.train_max_distance if self.training else config.eval_max_distance
@@ -287,7 +298,7 @@ class BatchLoader:
         if self.training:
             epoch, position = divmod(step, self.steps_per_epoch)
             samples = self.epoch_samples(epoch)
-            angles = training_angles(self.seed, epoch, self.num_samples, self.max_deg)
+            angles = training_angles(self.seed, epoch, self.num_samples, self.max_deg, self.range_fractions)
             chosen = _permutation(self.seed, epoch, self.num_samples)[position * B : (position + 1) * B]
             return [_Slot(int(i), samples[i], angles[i], epoch) for i in chosen]
         if not 0 <= step < len(self):

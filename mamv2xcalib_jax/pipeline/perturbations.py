@@ -30,7 +30,7 @@ from mamv2xcalib_jax.geometry import (
 )
 
 PERTURBATION_FORMAT_VERSION = 1
-_TRAIN_STREAM, _EVAL_STREAM = 0, 1
+_TRAIN_STREAM, _EVAL_STREAM, _RANGE_STREAM = 0, 1, 2
 
 
 def _draw_degrees(seed: int, stream: int, substream: int, count: int, max_deg: float) -> np.ndarray:
@@ -41,14 +41,28 @@ def _draw_degrees(seed: int, stream: int, substream: int, count: int, max_deg: f
 
 
 @functools.lru_cache(maxsize=4)
-def training_angles(seed: int, epoch: int, count: int, max_deg: float) -> np.ndarray:
+def training_angles(seed: int, epoch: int, count: int, max_deg: float,
+                    range_fractions: tuple[float, ...] = (1.0,)) -> np.ndarray:
     """Perturbations of one training epoch: row i is sample i's, a function of (seed, epoch, i).
+
+    Each row's bound is ``max_deg`` times one of ``range_fractions``, chosen uniformly per row (one
+    fraction, the default: every row uniform in +-max_deg; (1.0, 0.5, 0.25): a third of the rows in each
+    of +-20, +-10 and +-5 deg for max_deg 20).
 
     Returns: [count, 3] float64 Euler angles (rx, ry, rz) in degrees (read-only, cached).
     """
+    check_range_fractions(range_fractions)
     angles = _draw_degrees(seed, _TRAIN_STREAM, epoch, count, max_deg)
+    choice = np.random.default_rng([seed, _RANGE_STREAM, epoch]).integers(len(range_fractions), size=count)
+    angles = angles * np.asarray(range_fractions, np.float64)[choice, None]
     angles.setflags(write=False)
     return angles
+
+
+def check_range_fractions(range_fractions: Sequence[float]) -> None:
+    """Raises ValueError unless ``range_fractions`` is a non-empty sequence of numbers in (0, 1]."""
+    if len(range_fractions) == 0 or not all(0.0 < f <= 1.0 for f in range_fractions):
+        raise ValueError(f"range fractions must be a non-empty list of numbers in (0, 1], got {tuple(range_fractions)}")
 
 
 @functools.lru_cache(maxsize=16)

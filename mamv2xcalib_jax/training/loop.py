@@ -132,8 +132,7 @@ class Trainer:
         if batch % self.devices:
             raise ValueError(f"data.batch_size {batch} must be a multiple of the {self.devices} devices")
         self.model = build_model(config.model, config.train.stage)
-        self.steps_per_epoch = BatchLoader(train_frames, config.data, "train", config.train.seed,
-                                           config.train.max_deg).steps_per_epoch
+        self.steps_per_epoch = self.training_loader().steps_per_epoch
         train = config.train
         self.total_steps = train.max_steps if train.max_steps is not None else train.epochs * self.steps_per_epoch
         self.unfreeze_step = 0
@@ -148,6 +147,12 @@ class Trainer:
                             "step, %d; only the temporal encoder and head train", self.unfreeze_step, source,
                             self.total_steps)
         self.checkpoints = RunCheckpoints(self.run_dir / "checkpoints", keep=train.keep_checkpoints)
+
+    def training_loader(self, start_step: int = 0) -> BatchLoader:
+        """The endless training batches from ``start_step``, perturbed as ``train`` says."""
+        train = self.config.train
+        return BatchLoader(self.train_frames, self.config.data, "train", train.seed, train.max_deg,
+                           range_fractions=train.range_fractions, start_step=start_step)
 
     # --- phases -------------------------------------------------------------------------------
     def _phase(self, step: int) -> str:
@@ -276,7 +281,7 @@ class Trainer:
         step_fn = make_train_step(self.model, config, optimizer, freeze_batch_stats=self._freezes_batch_stats(phase))
         metrics_log = MetricsLog(self.run_dir / "metrics.jsonl", resume_step=start)
         budget = train.time_budget_minutes * 60 if train.time_budget_minutes else None
-        loader = BatchLoader(self.train_frames, config.data, "train", train.seed, train.max_deg, start_step=start)
+        loader = self.training_loader(start)
         stopped_by = "done"
         bar = tqdm(total=self.total_steps, initial=start, desc=f"stage {train.stage} +-{train.max_deg:g}deg",
                    unit="step", disable=not self.progress, dynamic_ncols=True)
