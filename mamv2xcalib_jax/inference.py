@@ -164,6 +164,15 @@ def _predictor(model: nn.Module, config: ExperimentConfig, fusion: str | None, m
     return jax.jit(predict)
 
 
+def repeat_cascade(stages: Sequence[CascadeStage], passes: int) -> list[CascadeStage]:
+    """``stages`` run ``passes`` times in a row, each pass from the previous estimate; the stages of
+    pass k > 1 are labelled ", pass k" (run_cascade needs distinct labels)."""
+    if passes < 1:
+        raise ValueError(f"passes must be at least 1, got {passes}")
+    return list(stages) + [dataclasses.replace(stage, label=f"{stage.label}, pass {k}")
+                           for k in range(2, passes + 1) for stage in stages]
+
+
 @dataclasses.dataclass
 class CascadeResult:
     """Per-stage errors of every real sample, in loader order.

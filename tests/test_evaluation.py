@@ -27,7 +27,7 @@ from mamv2xcalib_jax.geometry import (
     rotation_flow,
     scale_intrinsics,
 )
-from mamv2xcalib_jax.inference import CascadeStage, run_cascade
+from mamv2xcalib_jax.inference import CascadeStage, repeat_cascade, run_cascade
 from mamv2xcalib_jax.models.heads import solver_correction
 from mamv2xcalib_jax.models.network import Stage1Output
 
@@ -71,6 +71,31 @@ def test_cascade_applies_each_correction_after_the_previous_ones():
     assert result.errors["s0"]["total"][0] > 1.0
     assert result.errors["s1"]["total"][0] < 0.05
     np.testing.assert_allclose(result.corrections[0], C2 @ C1, atol=1e-5)
+
+
+def test_a_repeated_cascade_applies_its_stages_again_from_each_pass_estimate():
+    config = experiment_preset("cpu", 1, TINY_MODEL)
+    H, W = config.data.height, config.data.width
+    perturbation = np.asarray(euler_xyz_to_matrix(jnp.deg2rad(jnp.array([9.0, -6.0, 12.0]))))
+    C = np.asarray(euler_xyz_to_matrix(jnp.deg2rad(jnp.array([-3.0, 2.0, -4.0]))))
+    batch = {
+        "image": np.zeros((1, H, W, 3), np.float32),
+        "points": np.ones((1, 8, 3), np.float32), "point_mask": np.ones((1, 8), bool),
+        "intrinsics": np.eye(3, dtype=np.float32)[None], "rotation": perturbation.astype(np.float32)[None],
+        "target": np.asarray(matrix_to_quaternion(jnp.asarray(perturbation.T, jnp.float32)))[None],
+        "sample_mask": np.ones(1, np.float32), "sample_id": np.zeros(1, np.int32),
+    }
+    stage = CascadeStage("s", FixedCorrection(tuple(map(float, matrix_to_quaternion(jnp.asarray(C))))), {}, config)
+    stages = repeat_cascade([stage], 3)
+    assert [s.label for s in stages] == ["s", "s, pass 2", "s, pass 3"]
+    result = run_cascade(stages, [batch], data_mesh(jax.devices()[:1]))
+    np.testing.assert_allclose(result.corrections[0], C @ C @ C, atol=1e-5)
+    for label, applied in (("s", C), ("s, pass 2", C @ C), ("s, pass 3", C @ C @ C)):
+        expected = np.rad2deg(float(rotation_angle(jnp.asarray(applied @ perturbation))))
+        np.testing.assert_allclose(result.errors[label]["total"][0], expected, atol=1e-3)
+    assert repeat_cascade([stage], 1) == [stage]
+    with pytest.raises(ValueError, match="at least 1"):
+        repeat_cascade([stage], 0)
 
 
 class FlowOfARotation(nn.Module):

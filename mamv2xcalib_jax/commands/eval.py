@@ -34,6 +34,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="explicit cascade, in order, e.g. stage1_20deg stage1_10deg (default: all of a stage)")
     parser.add_argument("--max-deg", type=float, default=None,
                         help="perturbation range of the test set (default: the first model's range)")
+    parser.add_argument("--network-passes", type=int, default=1, metavar="N",
+                        help="run each cascade N times in a row, each pass from the previous one's estimate (every "
+                             "pass's errors reported; as calibrate's --network-passes)")
     parser.add_argument("--checkpoint", default="best", choices=("best", "last"))
     parser.add_argument("--mirror-average", action="store_true",
                         help="run each model also on the left-right mirrored samples and average the two estimates")
@@ -70,7 +73,7 @@ def check_unseen_drives(models: list[Path], root: Path, frames: list, split: str
 def run(args: argparse.Namespace) -> int:
     from mamv2xcalib_jax.pipeline.loader import BatchLoader
     from mamv2xcalib_jax.devices import data_mesh, initialize_distributed
-    from mamv2xcalib_jax.inference import find_stage_runs, fused_stage, restore_stage, run_cascade
+    from mamv2xcalib_jax.inference import find_stage_runs, fused_stage, repeat_cascade, restore_stage, run_cascade
     from mamv2xcalib_jax.evaluation.pictures import draw_reprojections
     from mamv2xcalib_jax.evaluation.sample_table import sample_distances, write_sample_errors
     from mamv2xcalib_jax.metrics import format_table, summarize
@@ -109,6 +112,7 @@ def run(args: argparse.Namespace) -> int:
     for name, paths in cascades.items():
         eval_config = config_from_args(args, stage=int(name[-1]) if name != "custom" else 1)
         stages = [restore_stage(path, eval_config, args.checkpoint, mirror=args.mirror_average) for path in paths]
+        stages = repeat_cascade(stages, args.network_passes)
         config = stages[0].config
         if len({s.config.data.frames for s in stages}) != 1:
             raise ValueError(f"cascade {name} mixes single-frame and sequence models: {[str(p) for p in paths]}")
