@@ -133,11 +133,13 @@ def _train_preset(name: str, stage: int) -> TrainConfig:
         # Sized for ~30 minutes of stage 1 on a 2-core CPU (6-8.5 steps/s at batch 8; the time
         # budget stops a slower machine early), see experiments/RESULTS.md for the measured curve (a
         # shorter run leaving the cascade room in the same 30 minutes did worse on real frames, Round 24).
-        # The flow loss makes the solver head's flow geometric (RESULTS.md, Rounds 5 and 11).
+        # The flow loss makes the solver head's flow geometric (RESULTS.md, Rounds 5 and 11). A third of
+        # the samples at each of +-20, +-10 and +-5 deg, so that one model applied twice does what the
+        # cascade did on real frames without leaving +-5 deg starts worse (RESULTS.md, Round 27).
         if stage == 1:
             return TrainConfig(stage=1, learning_rate=5e-4, schedule="cosine", warmup_steps=300,
                                max_steps=14000, time_budget_minutes=30.0, checkpoint_every=1000, eval_every=2000,
-                               log_every=20, flow_weight=0.5)
+                               log_every=20, flow_weight=0.5, range_fractions=(1.0, 0.5, 0.25))
         # Stage 2: 1,500 frozen-phase steps, then all parameters at the lower rate. (As 18 epochs, the
         # unfreeze of Rounds 1-25, it came after the run's end on the 320-drive benchmarks: RESULTS.md, Round 26.)
         return TrainConfig(stage=2, learning_rate=3e-4, schedule="cosine", warmup_steps=100, max_steps=3000,
@@ -183,14 +185,14 @@ NAMED_RUNS: dict[str, tuple[str, int, tuple[str, ...]]] = {
     "cpu_stage2_20deg": ("cpu", 2, ()),
     # The cpu preset before Round 11: the FC head (the release's) without the flow loss.
     "cpu_regress_stage1_20deg": ("cpu", 1, ("model.rotation_head=regress", "train.flow_weight=0.0",
-                                            "data.augment_mirror=0.0")),
+                                            "data.augment_mirror=0.0", "train.range_fractions=1")),
     # With photometric augmentation (RESULTS.md, Round 5: A on the randomised benchmark):
     # mamv2xcalib train --config experiments/cpu_real_stage1_20deg.json --benchmark randomised \
     #   --benchmark-set scenes=320 --run-dir runs/real
     "cpu_real_stage1_20deg": ("cpu", 1, (
         "data.augment_brightness=0.3",
         "data.augment_contrast=0.3", "data.augment_gamma=0.3", "data.augment_blur=1.0", "data.augment_noise=0.03",
-        "data.augment_jpeg_quality=40", "data.augment_mirror=0.0")),
+        "data.augment_jpeg_quality=40", "data.augment_mirror=0.0", "train.range_fractions=1")),
     "paper_stage1_20deg": ("paper", 1, ()),
     "paper_stage2_20deg": ("paper", 2, ()),
 }

@@ -39,7 +39,7 @@ def test_train_then_eval_writes_the_table_json_and_one_csv_row_per_sample(tiny_b
     train_report = json.loads((tmp_path / "eval" / "train" / "results.json").read_text())
     assert train_report["stage 1"]["summaries"]["initial"]["total"]["count"] == len(load_frames(tiny_benchmark, "train"))
     summaries = report["stage 1"]["summaries"]
-    labels = ["initial", "stage 1 +-20deg (step 3)"]
+    labels = ["initial", "stage 1 +-20deg (step 3)", "stage 1 +-20deg (step 3), pass 2"]  # eval's 2 passes
     assert list(summaries) == labels + [f"{label}, <= {near:g} m" for label in labels]
     assert len(report["stage 1"]["figures"]) == 1
     with open(report["stage 1"]["samples_csv"], newline="") as handle:
@@ -78,8 +78,8 @@ def test_train_then_eval_writes_the_table_json_and_one_csv_row_per_sample(tiny_b
     assert code == {"ok": 0, "uncertain": 3, "failed": 4}[entry["confidence"]["verdict"]]
     assert entry["confidence"]["frames"] == len(frames) and entry["confidence"]["checks"]["stability_deg"] >= 0
     network = entry["confidence"]["network"]
-    assert len(network["drift_by_pass_deg"]) == 1
-    assert abs(network["drift_by_pass_deg"][0] - network["correction"]["angle_deg"]) < 1e-2
+    assert len(network["drift_by_pass_deg"]) == 2
+    assert abs(network["drift_by_pass_deg"][-1] - network["correction"]["angle_deg"]) < 1e-2
     gate = entry["confidence"]["alignment_gate"]
     assert set(gate["score_by_answer"]) == {"network", "start"}
     kept = max(gate["score_by_answer"], key=gate["score_by_answer"].get)
@@ -89,8 +89,8 @@ def test_train_then_eval_writes_the_table_json_and_one_csv_row_per_sample(tiny_b
     assert any(path.endswith(".json") for path in entry["written_files"])
     assert any(path.endswith(".jpg") for path in entry["written_files"])
     self_test = json.loads((calibration / "self_test.json").read_text())
-    # 2 passes only with --refine; the network mirror-averaged unless --no-mirror-average
-    assert self_test["method"] == "network+alignment gate (mirror-averaged)" and self_test["network_passes"] == 1
+    # 2 network passes by default; the network mirror-averaged unless --no-mirror-average
+    assert self_test["method"] == "network+alignment gate (mirror-averaged)" and self_test["network_passes"] == 2
     for table in (self_test["overall"], self_test["cameras"][camera]):
         assert table["trials"] == 2 and 0.0 <= table["within_1deg"] <= 1.0
         assert {"mean_deg", "median_deg", "p95_deg", "repeatability"} <= set(table)

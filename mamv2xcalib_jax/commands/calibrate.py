@@ -46,9 +46,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--refine-start", default="both", choices=("both", "network"),
                         help="with --models and the refinement: refine from the network's estimate and from the given "
                              "extrinsic and keep the better alignment score (both), or only from the estimate")
-    parser.add_argument("--network-passes", type=int, default=None, metavar="N",
+    parser.add_argument("--network-passes", type=int, default=2, metavar="N",
                         help="run the cascade N times, each from its previous estimate; with the refinement each "
-                             "pass's estimate is also a refinement start (default: 2 with the refinement, 1 without)")
+                             "pass's estimate is also a refinement start (default: 2)")
     parser.add_argument("--pan-starts", type=float, nargs="*", default=None, metavar="DEG",
                         help="with --models and the refinement: also refine from the network's last estimate turned "
                              "about the ground's normal (a pan; --pan-axis) by +-each angle; each costs one refinement "
@@ -167,8 +167,7 @@ def run(args: argparse.Namespace) -> int:
         config = stages[0].config
     try:
         refine = override(RefineConfig(), args.refine_set) if refinement_wanted(args) else None
-        passes = args.network_passes if args.network_passes is not None else (2 if refine is not None else 1)
-        method = Method(stages, refine, args.refine_start, passes, args.alignment_gate, pan_starts_wanted(args),
+        method = Method(stages, refine, args.refine_start, args.network_passes, args.alignment_gate, pan_starts_wanted(args),
                         args.pan_axis)
     except ValueError as error:
         raise SystemExit(str(error)) from None

@@ -34,9 +34,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="explicit cascade, in order, e.g. stage1_20deg stage1_10deg (default: all of a stage)")
     parser.add_argument("--max-deg", type=float, default=None,
                         help="perturbation range of the test set (default: the first model's range)")
-    parser.add_argument("--network-passes", type=int, default=1, metavar="N",
-                        help="run each cascade N times in a row, each pass from the previous one's estimate (every "
-                             "pass's errors reported; as calibrate's --network-passes)")
+    parser.add_argument("--network-passes", type=int, default=2, metavar="N",
+                        help="run each cascade N times in a row, each pass from the previous one's estimate; every "
+                             "pass's row is reported, the first one the paper's protocol (default: 2, as calibrate's)")
     parser.add_argument("--checkpoint", default="best", choices=("best", "last"))
     parser.add_argument("--mirror-average", action="store_true",
                         help="run each model also on the left-right mirrored samples and average the two estimates")
