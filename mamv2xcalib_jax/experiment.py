@@ -15,8 +15,7 @@ from typing import Literal
 
 from mamv2xcalib_jax.config import from_dict, override, to_dict
 from mamv2xcalib_jax.models.config import ModelConfig, model_preset
-from mamv2xcalib_jax.pipeline.config import DataConfig, data_preset
-from mamv2xcalib_jax.pipeline.perturbations import check_range_fractions
+from mamv2xcalib_jax.pipeline.config import DataConfig, check_range_fractions, data_preset
 
 
 @dataclasses.dataclass(frozen=True)

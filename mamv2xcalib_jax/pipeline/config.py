@@ -14,6 +14,13 @@ SEQUENCE_MODES = ("consecutive", "random")
 PREPARATIONS = ("ours", "release")
 
 
+def check_range_fractions(range_fractions) -> None:
+    """Raises ValueError unless ``range_fractions`` (the shares of a perturbation bound that training
+    samples are drawn within, ``TrainConfig.range_fractions``) is a non-empty sequence of numbers in (0, 1]."""
+    if len(range_fractions) == 0 or not all(0.0 < f <= 1.0 for f in range_fractions):
+        raise ValueError(f"range fractions must be a non-empty list of numbers in (0, 1], got {tuple(range_fractions)}")
+
+
 @dataclasses.dataclass(frozen=True)
 class DataConfig:
     """Sample pipeline settings.

@@ -39,9 +39,8 @@ from tqdm import tqdm
 
 from mamv2xcalib_jax.pipeline.augment import (augment_images, augment_rng, augmentation_enabled, mirror_drawn,
                                               mirror_samples, zoom_drawn, zoom_sample)
-from mamv2xcalib_jax.pipeline.config import DataConfig
+from mamv2xcalib_jax.pipeline.config import DataConfig, check_range_fractions
 from mamv2xcalib_jax.pipeline.perturbations import (
-    check_range_fractions,
     eval_angles,
     largest_rotation_deg,
     rotation_and_target,

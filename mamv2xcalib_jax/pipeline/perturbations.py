@@ -20,6 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from mamv2xcalib_jax.pipeline.config import check_range_fractions
 from mamv2xcalib_jax.pipeline.samples import on_host
 from mamv2xcalib_jax.readers.records import data_error
 from mamv2xcalib_jax.geometry import (
@@ -57,12 +58,6 @@ def training_angles(seed: int, epoch: int, count: int, max_deg: float,
     angles = angles * np.asarray(range_fractions, np.float64)[choice, None]
     angles.setflags(write=False)
     return angles
-
-
-def check_range_fractions(range_fractions: Sequence[float]) -> None:
-    """Raises ValueError unless ``range_fractions`` is a non-empty sequence of numbers in (0, 1]."""
-    if len(range_fractions) == 0 or not all(0.0 < f <= 1.0 for f in range_fractions):
-        raise ValueError(f"range fractions must be a non-empty list of numbers in (0, 1], got {tuple(range_fractions)}")
 
 
 @functools.lru_cache(maxsize=16)
