@@ -28,7 +28,7 @@ class TrainConfig:
     range_fractions: each training sample's perturbation bound is ``max_deg`` times one of these,
       chosen uniformly per sample; (1.0,) (the default): every sample at +-max_deg, the release's.
       E.g. (1.0, 0.5, 0.25) trains one model on the three ranges of the 20 -> 10 -> 5 deg cascade,
-      to be applied several times in a row (``eval --models stage1_20deg stage1_20deg ...``).
+      to be applied several times in a row (``eval`` / ``calibrate --network-passes``).
     learning_rate, weight_decay, grad_clip: Adam with L2 weight decay (PyTorch's Adam
       ``weight_decay``), gradients clipped to this global norm first.
     schedule: "constant"; "halving" (halve at each of ``halving_epochs``); "cosine" (linear warm-up

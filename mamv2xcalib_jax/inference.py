@@ -193,7 +193,11 @@ def run_cascade(stages: Sequence[CascadeStage], batches: Iterable[dict], mesh: M
                 total: int | None = None, progress: bool = False, max_batches: int | None = None) -> CascadeResult:
     """Evaluate ``stages`` in order over ``batches`` (pipeline batches with "rotation" and "target")."""
     predictors = [make_stage_predictor(stage) for stage in stages]
-    variables = [replicate(stage.variables, mesh) for stage in stages]
+    replicated = {}  # a repeated cascade's passes share their variables: each copied to the devices once
+    for stage in stages:
+        if id(stage.variables) not in replicated:
+            replicated[id(stage.variables)] = replicate(stage.variables, mesh)
+    variables = [replicated[id(stage.variables)] for stage in stages]
     labels = ["initial"] + [stage.label for stage in stages]
     if len(set(labels)) != len(labels):
         raise ValueError(f"cascade stage labels must be unique (and not 'initial'): {labels[1:]}")

@@ -46,6 +46,20 @@ def test_calibrate_reports_the_cascade_correction_for_every_frame(tiny_benchmark
     np.testing.assert_allclose(corrected[:3, 3], C @ frames[0].lidar_to_camera[:3, 3], atol=1e-4)
 
 
+def test_eval_and_calibrate_run_the_network_twice_by_default_and_refuse_fewer_than_one_pass():
+    import pytest
+
+    from mamv2xcalib_jax import cli
+
+    def passes(*argv):
+        return cli.build_parser(list(argv)).parse_args(list(argv)).network_passes
+
+    for command in ("eval", "calibrate"):
+        assert passes(command) == 2 and passes(command, "--network-passes", "3") == 3
+        with pytest.raises(SystemExit):
+            passes(command, "--network-passes", "0")
+
+
 def test_calibrate_refines_by_default_and_not_with_the_alignment_gate():
     import pytest
 

@@ -16,7 +16,8 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from mamv2xcalib_jax.commands.common import add_common_arguments, config_from_args, configure_logging
+from mamv2xcalib_jax.commands.common import (add_common_arguments, add_network_passes_argument, config_from_args,
+                                             configure_logging)
 
 if TYPE_CHECKING:  # imported where used: the command's start stays fast
     from jax.sharding import Mesh
@@ -46,9 +47,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--refine-start", default="both", choices=("both", "network"),
                         help="with --models and the refinement: refine from the network's estimate and from the given "
                              "extrinsic and keep the better alignment score (both), or only from the estimate")
-    parser.add_argument("--network-passes", type=int, default=2, metavar="N",
-                        help="run the cascade N times, each from its previous estimate; with the refinement each "
-                             "pass's estimate is also a refinement start (default: 2)")
+    add_network_passes_argument(parser, "; with the refinement each pass's estimate is also a refinement start")
     parser.add_argument("--pan-starts", type=float, nargs="*", default=None, metavar="DEG",
                         help="with --models and the refinement: also refine from the network's last estimate turned "
                              "about the ground's normal (a pan; --pan-axis) by +-each angle; each costs one refinement "

@@ -13,6 +13,20 @@ from mamv2xcalib_jax.experiment import PRESET_NAMES
 from mamv2xcalib_jax.synthetic.config import BENCHMARK_PRESETS
 
 
+def _at_least_one(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
+
+
+def add_network_passes_argument(parser: argparse.ArgumentParser, more_help: str = "") -> None:
+    """``--network-passes N`` (default 2) of `eval` and `calibrate`: the cascade run N times in a row."""
+    parser.add_argument("--network-passes", type=_at_least_one, default=2, metavar="N",
+                        help="run the cascade N times in a row, each pass from the previous one's estimate "
+                             f"(default: 2; RESULTS.md, Round 27){more_help}")
+
+
 def add_common_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments shared by `train` and `eval`: preset, overrides, data and run folder."""
     parser.add_argument("--preset", default="cpu", choices=PRESET_NAMES, help="named config preset")

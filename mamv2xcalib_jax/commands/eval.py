@@ -24,7 +24,7 @@ HELP = "evaluate one model or a cascade on the test split and print the paper's 
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from mamv2xcalib_jax.commands.common import add_common_arguments
+    from mamv2xcalib_jax.commands.common import add_common_arguments, add_network_passes_argument
 
     add_common_arguments(parser)
     parser.add_argument("--split", default="test", choices=("train", "val", "test"))
@@ -34,9 +34,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="explicit cascade, in order, e.g. stage1_20deg stage1_10deg (default: all of a stage)")
     parser.add_argument("--max-deg", type=float, default=None,
                         help="perturbation range of the test set (default: the first model's range)")
-    parser.add_argument("--network-passes", type=int, default=2, metavar="N",
-                        help="run each cascade N times in a row, each pass from the previous one's estimate; every "
-                             "pass's row is reported, the first one the paper's protocol (default: 2, as calibrate's)")
+    add_network_passes_argument(parser, "; every pass's rows are reported, the first pass's the paper's protocol")
     parser.add_argument("--checkpoint", default="best", choices=("best", "last"))
     parser.add_argument("--mirror-average", action="store_true",
                         help="run each model also on the left-right mirrored samples and average the two estimates")
